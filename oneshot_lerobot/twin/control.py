@@ -1,0 +1,200 @@
+"""Low-level control laws of the paper, run at physics rate.
+
+- Eq. 2, the kinematic law: x_{t+1} = x_t + k1 (f + k2 df), with f the pose error to the desired pose. It moves the
+  commanded set-point towards the skill's target smoothly (speed-limited), so a jump in the policy's action never
+  becomes a jump in torque.
+- Eq. 3, the impedance law: tau = J^T F_d + J^T Lambda (K_p e - K_d v) + gravity/Coriolis compensation, with a
+  null-space posture term for the 7th DoF. F_d is the commanded end-effector wrench (force skills), e the pose
+  error to the set-point, Lambda the operational-space inertia so gains mean the same thing in every posture.
+
+Poses are (position (3,), quaternion w,x,y,z (4,)) in the world frame, SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# eq. 2 gains: k1 is the fraction of the remaining error closed per physics step, k2 the derivative weight (s)
+KINEMATIC_K1 = 0.02
+KINEMATIC_K2 = 0.0
+MAX_SETPOINT_SPEED = 0.35  # m/s, the set-point never runs faster than this
+MAX_SETPOINT_ANGULAR_SPEED = 2.0  # rad/s
+
+# eq. 3 gains (per axis): operational-space stiffness and damping ratio
+IMPEDANCE_KP_POS = 900.0  # 1/s^2 (acceleration per metre of error, the OSC form)
+IMPEDANCE_KP_ROT = 600.0  # 1/s^2
+IMPEDANCE_DAMPING_RATIO = 1.0
+NULLSPACE_KP = 20.0  # 1/s^2 towards the posture
+NULLSPACE_DAMPING_RATIO = 1.0
+LAMBDA_DAMPING = 1e-4  # regularizes (J M^-1 J^T)^-1 near singularities
+IK_DAMPING = 1e-3
+IK_MAX_ITERATIONS = 300
+IK_TOLERANCE = 1e-5  # m and rad
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def orientation_error(q_target: np.ndarray, q_current: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad, world frame) that takes q_current onto q_target, the short way round."""
+    dq = quat_mul(q_target, quat_conj(q_current))
+    if dq[0] < 0.0:
+        dq = -dq
+    s = np.linalg.norm(dq[1:])
+    if s < 1e-12:
+        return np.zeros(3)
+    angle = 2.0 * np.arctan2(s, dq[0])
+    return dq[1:] / s * angle
+
+
+def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    axis = v / angle
+    return np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * axis])
+
+
+def kinematic_law(pos: np.ndarray, quat: np.ndarray, f: np.ndarray, df: np.ndarray, *, dt: float,
+                  k1: float = KINEMATIC_K1, k2: float = KINEMATIC_K2) -> tuple[np.ndarray, np.ndarray]:
+    """Paper eq. 2 on a pose: step = k1 (f + k2 df), f = (position error, rotation-vector error), speed-limited.
+
+    Returns the next set-point (position, quaternion)."""
+    step = k1 * (f + k2 * df)
+    lin, ang = step[:3], step[3:]
+    lin_cap, ang_cap = MAX_SETPOINT_SPEED * dt, MAX_SETPOINT_ANGULAR_SPEED * dt
+    n = np.linalg.norm(lin)
+    if n > lin_cap:
+        lin = lin * (lin_cap / n)
+    n = np.linalg.norm(ang)
+    if n > ang_cap:
+        ang = ang * (ang_cap / n)
+    new_quat = quat_mul(quat_from_rotvec(ang), quat)
+    return pos + lin, new_quat / np.linalg.norm(new_quat)
+
+
+@dataclass
+class ImpedanceController:
+    """Eq. 3 for the arm's 7 joints, driving the TCP site. One instance per model; `torques` is the hot path."""
+
+    model: object
+    data: object
+    site: int
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    effort_limit: np.ndarray
+    posture: np.ndarray
+    kp: np.ndarray = field(default_factory=lambda: np.array([IMPEDANCE_KP_POS] * 3 + [IMPEDANCE_KP_ROT] * 3))
+
+    def __post_init__(self) -> None:
+        self.kd = 2.0 * IMPEDANCE_DAMPING_RATIO * np.sqrt(self.kp)
+        self.kd_null = 2.0 * NULLSPACE_DAMPING_RATIO * np.sqrt(NULLSPACE_KP)
+        nv = self.model.nv
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._dofs = np.asarray(self.dof_adr)
+        self._eye = np.eye(len(self._dofs))
+        self._site_quat = np.zeros(4)
+        self._inertia = ArmInertia(self.model, self._dofs)
+
+    def site_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        import mujoco
+
+        mujoco.mju_mat2Quat(self._site_quat, self.data.site_xmat[self.site])
+        return self.data.site_xpos[self.site].copy(), self._site_quat.copy()
+
+    def torques(self, target_pos: np.ndarray, target_quat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """Joint torques (N m) for the current state: eq. 3 plus compensation, clipped to the effort limits."""
+        import mujoco
+
+        m, d = self.model, self.data
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site)
+        dofs = self._dofs
+        jac = np.vstack([self._jacp[:, dofs], self._jacr[:, dofs]])
+        qvel = d.qvel[dofs]
+        pos, quat = self.site_pose()
+        err = np.concatenate([target_pos - pos, orientation_error(target_quat, quat)])
+        vel = jac @ qvel
+        m_arm = self._inertia.block(d)
+        m_inv = np.linalg.inv(m_arm)
+        lam_inv = jac @ m_inv @ jac.T
+        lam = np.linalg.inv(lam_inv + LAMBDA_DAMPING * np.eye(6))
+        accel = self.kp * err - self.kd * vel
+        tau = jac.T @ (lam @ accel + wrench)
+        # null space: posture, projected so it does not disturb the TCP (dynamically consistent projector)
+        jbar = m_inv @ jac.T @ lam
+        null = self._eye - jac.T @ jbar.T
+        q = d.qpos[self.qpos_adr]
+        tau += null @ (m_arm @ (NULLSPACE_KP * (self.posture - q) - self.kd_null * qvel))
+        tau += d.qfrc_bias[dofs]
+        return np.clip(tau, -self.effort_limit, self.effort_limit)
+
+
+class ArmInertia:
+    """Reads the arm's block of the joint-space inertia matrix straight from MuJoCo's sparse (CSR, lower
+    triangle) storage `data.M`; the index map is built once, so each read is one fancy-indexing gather."""
+
+    def __init__(self, model, dofs: np.ndarray) -> None:
+        where = {int(dof): k for k, dof in enumerate(dofs)}
+        rows, cols, adrs = [], [], []
+        for dof in dofs:
+            start = model.M_rowadr[dof]
+            for adr in range(start, start + model.M_rownnz[dof]):
+                col = int(model.M_colind[adr])
+                if col in where:
+                    rows.append(where[int(dof)])
+                    cols.append(where[col])
+                    adrs.append(adr)
+        self._rows, self._cols, self._adrs = np.array(rows), np.array(cols), np.array(adrs)
+        self._n = len(dofs)
+
+    def block(self, data) -> np.ndarray:
+        out = np.zeros((self._n, self._n))
+        values = data.M[self._adrs]
+        out[self._rows, self._cols] = values
+        out[self._cols, self._rows] = values
+        return out
+
+
+def solve_ik(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.ndarray, target_pos: np.ndarray,
+             target_quat: np.ndarray, q_init: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+             posture: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Damped least-squares IK for the site; returns (q, final error norm). Leaves data at the solution."""
+    import mujoco
+
+    jacp = np.zeros((3, model.nv))
+    jacr = np.zeros((3, model.nv))
+    q = q_init.copy()
+    quat = np.zeros(4)
+    err_norm = np.inf
+    for _ in range(IK_MAX_ITERATIONS):
+        data.qpos[qpos_adr] = q
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mju_mat2Quat(quat, data.site_xmat[site])
+        err = np.concatenate([target_pos - data.site_xpos[site], orientation_error(target_quat, quat)])
+        err_norm = float(np.linalg.norm(err))
+        if err_norm < IK_TOLERANCE:
+            break
+        mujoco.mj_jacSite(model, data, jacp, jacr, site)
+        jac = np.vstack([jacp[:, dof_adr], jacr[:, dof_adr]])
+        dq = jac.T @ np.linalg.solve(jac @ jac.T + IK_DAMPING * np.eye(6), err)
+        if posture is not None:
+            null = np.eye(len(q)) - np.linalg.pinv(jac) @ jac
+            dq += null @ (0.1 * (posture - q))
+        q = np.clip(q + dq, lower, upper)
+    return q, err_norm
