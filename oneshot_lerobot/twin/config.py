@@ -91,7 +91,7 @@ class PhysicsConfig:
     timestep: float = 0.002
     iterations: int = 20
     ls_iterations: int = 10
-    tolerance: float = 1e-6
+    tolerance: float = 1e-5  # measured: 1e-6 costs ~20% more on a settled bed with no visible difference
     ball_friction: float = 0.5
     wall_friction: float = 0.6
     settle_time: float = 1.5  # s simulated after dropping the bed
@@ -112,7 +112,7 @@ class TwinConfig:
     camera: CameraConfig = CameraConfig()
     physics: PhysicsConfig = PhysicsConfig()
     operator: Operator = "human"
-    robot_base: tuple[float, float, float] = (-0.72, 0.2, 0.22)  # Baxter torso frame in the world
+    robot_base: tuple[float, float, float] = (-0.65, 0.0, 0.15)  # Baxter torso frame in the world
     arm_mjcf: str | None = None  # path of another arm's MJCF to use instead of the built-in Baxter arm
     arm_ee_site: str = "right_hand"  # end-effector site name inside arm_mjcf
     markers: bool = True

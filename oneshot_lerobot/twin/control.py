@@ -19,12 +19,12 @@ import numpy as np
 # eq. 2 gains: k1 is the fraction of the remaining error closed per physics step, k2 the derivative weight (s)
 KINEMATIC_K1 = 0.02
 KINEMATIC_K2 = 0.0
-MAX_SETPOINT_SPEED = 0.35  # m/s, the set-point never runs faster than this
-MAX_SETPOINT_ANGULAR_SPEED = 2.0  # rad/s
+MAX_SETPOINT_SPEED = 0.6  # m/s, the set-point never runs faster than this
+MAX_SETPOINT_ANGULAR_SPEED = 4.0  # rad/s
 
 # eq. 3 gains (per axis): operational-space stiffness and damping ratio
-IMPEDANCE_KP_POS = 900.0  # 1/s^2 (acceleration per metre of error, the OSC form)
-IMPEDANCE_KP_ROT = 600.0  # 1/s^2
+IMPEDANCE_KP_POS = 400.0  # 1/s^2 (acceleration per metre of error, the OSC form)
+IMPEDANCE_KP_ROT = 250.0  # 1/s^2
 IMPEDANCE_DAMPING_RATIO = 1.0
 NULLSPACE_KP = 20.0  # 1/s^2 towards the posture
 NULLSPACE_DAMPING_RATIO = 1.0
@@ -117,8 +117,12 @@ class ImpedanceController:
         mujoco.mju_mat2Quat(self._site_quat, self.data.site_xmat[self.site])
         return self.data.site_xpos[self.site].copy(), self._site_quat.copy()
 
-    def torques(self, target_pos: np.ndarray, target_quat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
-        """Joint torques (N m) for the current state: eq. 3 plus compensation, clipped to the effort limits."""
+    def torques(self, target_pos: np.ndarray, target_quat: np.ndarray, wrench: np.ndarray,
+                target_vel: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques (N m) for the current state: eq. 3 plus compensation, clipped to the effort limits.
+
+        `wrench` is F_d (N, N m, world frame) and `target_vel` the set-point's twist (m/s, rad/s), which the
+        damping term tracks instead of zero so a moving set-point is followed without lag."""
         import mujoco
 
         m, d = self.model, self.data
@@ -133,7 +137,7 @@ class ImpedanceController:
         m_inv = np.linalg.inv(m_arm)
         lam_inv = jac @ m_inv @ jac.T
         lam = np.linalg.inv(lam_inv + LAMBDA_DAMPING * np.eye(6))
-        accel = self.kp * err - self.kd * vel
+        accel = self.kp * err - self.kd * (vel if target_vel is None else vel - target_vel)
         tau = jac.T @ (lam @ accel + wrench)
         # null space: posture, projected so it does not disturb the TCP (dynamically consistent projector)
         jbar = m_inv @ jac.T @ lam
@@ -198,3 +202,26 @@ def solve_ik(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.ndarray, 
             dq += null @ (0.1 * (posture - q))
         q = np.clip(q + dq, lower, upper)
     return q, err_norm
+
+
+def joint_margin(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """Smallest distance to a joint limit, as a fraction of that joint's range (0 = at a limit, 0.5 = centred)."""
+    return float(np.min(np.minimum(q - lower, upper - q) / (upper - lower)))
+
+
+def solve_ik_multistart(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.ndarray, target_pos: np.ndarray,
+                        target_quat: np.ndarray, starts: list[np.ndarray], lower: np.ndarray, upper: np.ndarray,
+                        posture: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """`solve_ik` from several initial configurations. Among the solutions that converge, the one farthest from
+    its joint limits wins (room to move is what the skills after it need); if none converges, the closest."""
+    solutions = []
+    for q0 in starts:
+        q, err = solve_ik(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, q0, lower, upper, posture)
+        solutions.append((q, err))
+    converged = [(q, e) for q, e in solutions if e < IK_TOLERANCE * 10]
+    if converged:
+        best_q, best_err = max(converged, key=lambda qe: joint_margin(qe[0], lower, upper))
+    else:
+        best_q, best_err = min(solutions, key=lambda qe: qe[1])
+    data.qpos[qpos_adr] = best_q
+    return best_q, best_err

@@ -217,6 +217,7 @@ def index_model(model, cfg: TwinConfig, geometry: ScoopGeometry, markers: tuple[
 def _set_options(spec, cfg: TwinConfig) -> None:
     import mujoco
 
+    spec.compiler.degree = False  # every angle in this package is in radians (MJCF's default is degrees)
     opt = spec.option
     opt.timestep = cfg.physics.timestep
     opt.solver = mujoco.mjtSolver.mjSOL_CG
@@ -224,6 +225,7 @@ def _set_options(spec, cfg: TwinConfig) -> None:
     opt.ls_iterations = cfg.physics.ls_iterations
     opt.tolerance = cfg.physics.tolerance
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # 3 rows per contact instead of 4: ~20% faster on a bed, same physics
     opt.gravity = [0.0, 0.0, -9.81]
     vis = spec.visual
     vis.quality.shadowsize = 0  # the default 4096 shadow map costs ~10x on a CPU renderer

@@ -1,0 +1,209 @@
+"""`ScoopingEnv`: the twin as a gymnasium environment, the robot holding the scoop.
+
+Action (float32, 13): the TCP target pose and the wrench target F_d of the impedance law, world frame:
+  ACTION_NAMES = tcp.x tcp.y tcp.z (m), tcp.qw tcp.qx tcp.qy tcp.qz (unit quaternion, w first),
+                 force.x force.y force.z (N), torque.x torque.y torque.z (N m).
+One `step` lasts 1/fps s (30 Hz by default) of physics at 2 ms, the low-level loop (eq. 2 set-point, eq. 3 torques)
+running every physics step.
+
+Observation (dict, LeRobot's gym keys so `lerobot-eval` maps them):
+  "agent_pos": float32 (20,) = STATE_NAMES: joint positions s0..w2 (rad), TCP pose (m, quaternion w first),
+               wrist wrench in the sensor frame (N, N m);
+  "pixels": {"kinect": uint8 (H, W, 3)} and "depth": {"kinect": uint16 (H, W), mm} when obs_type includes pixels.
+Ground truth (masses, poses, contacts, phase) is only in `info["ground_truth"]`, never in the observation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .config import TwinConfig
+from .demonstrator import START_HEIGHT, pose_quat
+
+ACTION_NAMES = ("tcp.x", "tcp.y", "tcp.z", "tcp.qw", "tcp.qx", "tcp.qy", "tcp.qz",
+                "force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
+JOINT_STATE_NAMES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
+STATE_NAMES = JOINT_STATE_NAMES + ("tcp.x", "tcp.y", "tcp.z", "tcp.qw", "tcp.qx", "tcp.qy", "tcp.qz",
+                                   "wrench.fx", "wrench.fy", "wrench.fz", "wrench.tx", "wrench.ty", "wrench.tz")
+CONTROL_RATE = 30.0  # Hz, one env step
+WORKSPACE_LOW = np.array([-0.5, -0.5, 0.0])  # m, TCP targets are clipped into this box above the table
+WORKSPACE_HIGH = np.array([0.5, 0.5, 0.6])
+MAX_FORCE = 60.0  # N, |F_d| per axis
+MAX_TORQUE = 5.0  # N m
+OBS_TYPES = ("state", "pixels_agent_pos")
+SUCCESS_MIN_TRANSFER = 0.040  # kg in the target container
+SUCCESS_MAX_SPILL = 0.010  # kg outside every container
+DEFAULT_MAX_EPISODE_STEPS = 450  # 15 s at 30 Hz
+
+
+def start_pose(cfg: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Where the TCP waits at reset: behind the containers, level, like the demonstrator's start."""
+    mid_y = 0.5 * (cfg.source.position[1] + cfg.target.position[1])
+    return np.array([cfg.source.position[0] - 0.12, mid_y, START_HEIGHT]), pose_quat(0.0, 0.0)
+
+
+def action_from_pose(pos, quat, wrench=None) -> np.ndarray:
+    """Pack a TCP target (and optional 6-D wrench target) into the env's action vector."""
+    w = np.zeros(6) if wrench is None else np.asarray(wrench)
+    return np.concatenate([np.asarray(pos), np.asarray(quat), w]).astype(np.float32)
+
+
+def _build_env_class():
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    from .robot import ArmDriver
+    from .sim import TwinSim
+
+    class _ScoopingEnv(gym.Env):
+        metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_RATE}
+
+        def __init__(self, cfg: TwinConfig | None = None, *, obs_type: str = "pixels_agent_pos",
+                     render_mode: str | None = "rgb_array", container_shift: float = 0.0,
+                     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS) -> None:
+            if obs_type not in OBS_TYPES:
+                raise ValueError(f"obs_type={obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
+            if container_shift < 0 or container_shift > 0.1:
+                raise ValueError(f"container_shift={container_shift}: must be within [0, 0.1] m")
+            base = (cfg or TwinConfig()).replace(operator="robot")
+            self.base_cfg = base
+            self.obs_type = obs_type
+            self.render_mode = render_mode
+            self.container_shift = container_shift
+            self.max_episode_steps = max_episode_steps
+            self.sim = TwinSim(base)
+            self.arm = ArmDriver(self.sim)
+            cam = base.camera
+            state_space = spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), np.float32)
+            obs = {"agent_pos": state_space}
+            if obs_type == "pixels_agent_pos":
+                obs["pixels"] = spaces.Dict({"kinect": spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8)})
+                obs["depth"] = spaces.Dict({"kinect": spaces.Box(0, 65535, (cam.height, cam.width), np.uint16)})
+            self.observation_space = spaces.Dict(obs)
+            low = np.concatenate([WORKSPACE_LOW, -np.ones(4), -MAX_FORCE * np.ones(3), -MAX_TORQUE * np.ones(3)])
+            high = np.concatenate([WORKSPACE_HIGH, np.ones(4), MAX_FORCE * np.ones(3), MAX_TORQUE * np.ones(3)])
+            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+            self._substep_index = 0
+            self._steps = 0
+            self._last_target_mass = 0.0
+
+        # ------------------------------------------------------------- gym API
+        def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+            super().reset(seed=seed)
+            options = options or {}
+            rng = self.np_random
+            src = np.asarray(self.base_cfg.source.position) + rng.uniform(-1, 1, 2) * self.container_shift
+            tgt = np.asarray(self.base_cfg.target.position) + rng.uniform(-1, 1, 2) * self.container_shift
+            src = np.asarray(options.get("source_xy", src), dtype=float)
+            tgt = np.asarray(options.get("target_xy", tgt), dtype=float)
+            cfg = self.base_cfg.replace(
+                source=dataclasses.replace(self.base_cfg.source, position=tuple(float(v) for v in src)),
+                target=dataclasses.replace(self.base_cfg.target, position=tuple(float(v) for v in tgt)),
+            ).validate()
+            self.sim.cfg = cfg
+            pos, quat = start_pose(cfg)
+            self.arm.plan_start(pos, quat)
+            bed_seed = int(rng.integers(0, 2**31 - 1))
+            self.sim.reset(bed_seed, hold=self.arm.hold)
+            self._substep_index = 0
+            self._steps = 0
+            self._last_target_mass = 0.0
+            return self._observation(), self._info()
+
+        def step(self, action):
+            action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+            self.arm.command(action[0:3], action[3:7], action[7:13])
+            self.advance(1.0 / CONTROL_RATE)
+            self._steps += 1
+            masses = self.sim.masses()
+            reward = (masses.target - self._last_target_mass) * 1000.0  # g delivered this step
+            self._last_target_mass = masses.target
+            success = masses.target >= SUCCESS_MIN_TRANSFER and masses.spilled <= SUCCESS_MAX_SPILL
+            truncated = self._steps >= self.max_episode_steps
+            info = self._info(masses)
+            info["is_success"] = bool(success)
+            if truncated:
+                info["final_info"] = {"is_success": bool(success)}
+            return self._observation(), float(reward), False, truncated, info
+
+        def advance(self, duration: float) -> int:
+            """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
+            import mujoco
+
+            sim = self.sim
+            dt = sim.dt
+            start = self._substep_index
+            stop = int(round((start * dt + duration) / dt))
+            model, data, arm = sim.model, sim.data, self.arm
+            for _ in range(stop - start):
+                arm.physics_step()
+                mujoco.mj_step(model, data)
+            self._substep_index = stop
+            return stop - start
+
+        def render(self):
+            return self.sim.render_rgb()
+
+        def close(self):
+            self.sim.close()
+
+        # ------------------------------------------------------------- helpers
+        def state_vector(self) -> np.ndarray:
+            q, _, _ = self.sim.joint_state()
+            pos, quat = self.sim.tcp_pose()
+            return np.concatenate([q, pos, quat, self.sim.wrench()]).astype(np.float32)
+
+        def _observation(self) -> dict:
+            obs = {"agent_pos": self.state_vector()}
+            if self.obs_type == "pixels_agent_pos":
+                rgb, depth = self.sim.render_rgbd()
+                obs["pixels"] = {"kinect": rgb}
+                obs["depth"] = {"kinect": depth}
+            return obs
+
+        def _info(self, masses=None) -> dict:
+            gt = self.sim.ground_truth()
+            if masses is not None:
+                gt["mass"] = masses.as_dict()
+            return {"ground_truth": gt, "is_success": False}
+
+    _ScoopingEnv.__name__ = "ScoopingEnv"
+    _ScoopingEnv.__qualname__ = "ScoopingEnv"
+    return _ScoopingEnv
+
+
+_ENV_CLASS = None
+
+
+def __getattr__(name: str):
+    """`ScoopingEnv` is built on first access (a gymnasium.Env subclass; importing gymnasium is deferred)."""
+    if name == "ScoopingEnv":
+        return make_env_class()
+    raise AttributeError(name)
+
+
+def make_env_class():
+    """The gymnasium class (built on first use so importing this module does not import gymnasium/mujoco)."""
+    global _ENV_CLASS
+    if _ENV_CLASS is None:
+        _ENV_CLASS = _build_env_class()
+    return _ENV_CLASS
+
+
+def make_env(cfg: TwinConfig | None = None, **kwargs):
+    """A ready `ScoopingEnv`."""
+    return make_env_class()(cfg, **kwargs)
+
+
+GYM_ID = "oneshot_lerobot/Scooping-v0"
+
+
+def register_gym() -> None:
+    """Register the twin with gymnasium under GYM_ID (idempotent)."""
+    import gymnasium as gym
+
+    if GYM_ID not in gym.registry:
+        gym.register(GYM_ID, entry_point="oneshot_lerobot.twin.env:make_env", max_episode_steps=DEFAULT_MAX_EPISODE_STEPS)

@@ -1,0 +1,84 @@
+"""`ArmDriver`: the arm's low-level loop at physics rate (eq. 2 set-point, eq. 3 torques) on a `TwinSim`.
+
+The policy-level command is a TCP target pose and a wrench target; every physics step the set-point moves
+towards the target by the kinematic law and the impedance law turns the set-point into joint torques.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .baxter import BAXTER_RIGHT_ARM, HOME_QPOS
+from .control import ImpedanceController, kinematic_law, orientation_error, solve_ik_multistart
+
+IK_RANDOM_STARTS = 24
+IK_SEED = 12345  # the multi-start IK is deterministic
+IK_ACCEPT_ERROR = 1e-3  # m / rad: a start pose the arm cannot reach better than this is refused
+SETPOINT_K1 = 0.2  # eq. 2 gain per physics step: the set-point closes 20% of its error each 2 ms
+
+
+class UnreachablePose(ValueError):
+    """The arm cannot put the TCP at the requested pose."""
+
+
+class ArmDriver:
+    def __init__(self, sim) -> None:
+        if sim.cfg.operator != "robot":
+            raise ValueError("ArmDriver needs a twin built with operator='robot'")
+        self.sim = sim
+        ix = sim.index
+        self.lower = np.array([j.lower for j in BAXTER_RIGHT_ARM])
+        self.upper = np.array([j.upper for j in BAXTER_RIGHT_ARM])
+        self.effort = np.array([j.effort for j in BAXTER_RIGHT_ARM])
+        self.controller = ImpedanceController(sim.model, sim.data, ix.tcp_site, ix.arm_qpos, ix.arm_dof,
+                                              self.effort, HOME_QPOS.copy())
+        rng = np.random.default_rng(IK_SEED)
+        self._starts = [HOME_QPOS.copy()] + [rng.uniform(self.lower * 0.8, self.upper * 0.8) for _ in range(IK_RANDOM_STARTS)]
+        self.q_start = HOME_QPOS.copy()
+        self.setpoint = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+        self.target = self.setpoint
+        self.wrench = np.zeros(6)
+        self._zero6 = np.zeros(6)
+
+    def plan_start(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+        """Joint configuration that puts the TCP at (pos, quat); becomes the null-space posture."""
+        import mujoco
+
+        sim = self.sim
+        ix = sim.index
+        scratch = mujoco.MjData(sim.model)
+        q, err = solve_ik_multistart(sim.model, scratch, ix.tcp_site, ix.arm_qpos, ix.arm_dof, np.asarray(pos),
+                                     np.asarray(quat), self._starts, self.lower, self.upper, posture=HOME_QPOS)
+        if err > IK_ACCEPT_ERROR:
+            raise UnreachablePose(f"TCP pose {np.round(pos, 3).tolist()} is out of the arm's reach (IK error {err:.3f})")
+        self.q_start = q
+        self.controller.posture = q.copy()
+        self.setpoint = (np.asarray(pos, float).copy(), np.asarray(quat, float).copy())
+        self.target = self.setpoint
+        self.wrench = np.zeros(6)
+        return q
+
+    def hold(self, initial: bool = False) -> None:
+        """The `TwinSim.reset` hook: on the first call put the arm at the start configuration, then hold it."""
+        ix = self.sim.index
+        if initial:
+            self.sim.data.qpos[ix.arm_qpos] = self.q_start
+            self.sim.data.qvel[ix.arm_dof] = 0.0
+            return
+        self.sim.data.ctrl[ix.arm_actuators] = self.controller.torques(*self.setpoint, self._zero6)
+
+    def command(self, pos: np.ndarray, quat: np.ndarray, wrench: np.ndarray | None = None) -> None:
+        """New policy-level target: TCP pose (world) and desired wrench F_d (world, N and N m)."""
+        q = np.asarray(quat, dtype=float)
+        self.target = (np.asarray(pos, dtype=float), q / np.linalg.norm(q))
+        self.wrench = self._zero6 if wrench is None else np.asarray(wrench, dtype=float)
+
+    def physics_step(self) -> None:
+        """Set the joint torques for the next physics step (does not step)."""
+        sim = self.sim
+        pos, quat = self.setpoint
+        err = np.concatenate([self.target[0] - pos, orientation_error(self.target[1], quat)])
+        new_pos, new_quat = kinematic_law(pos, quat, err, self._zero6, dt=sim.dt, k1=SETPOINT_K1)
+        velocity = np.concatenate([(new_pos - pos) / sim.dt, orientation_error(new_quat, quat) / sim.dt])
+        self.setpoint = (new_pos, new_quat)
+        sim.data.ctrl[sim.index.arm_actuators] = self.controller.torques(new_pos, new_quat, self.wrench, velocity)
