@@ -171,12 +171,11 @@ class TwinConfig:
         """A copy with container positions shifted by up to `container_shift` m (uniform) and, optionally, the
         ball count drawn from `ball_range`; deterministic in `seed`."""
         rng = np.random.default_rng(seed)
-        src = dataclasses.replace(
-            self.source, position=tuple(np.add(self.source.position, rng.uniform(-container_shift, container_shift, 2)))
-        )
-        tgt = dataclasses.replace(
-            self.target, position=tuple(np.add(self.target.position, rng.uniform(-container_shift, container_shift, 2)))
-        )
+        def shifted(box: ContainerConfig) -> ContainerConfig:
+            xy = np.add(box.position, rng.uniform(-container_shift, container_shift, 2))
+            return dataclasses.replace(box, position=(round(float(xy[0]), 6), round(float(xy[1]), 6)))
+
+        src, tgt = shifted(self.source), shifted(self.target)
         n_balls = self.n_balls if ball_range is None else int(rng.integers(ball_range[0], ball_range[1] + 1))
         return self.replace(source=src, target=tgt, n_balls=n_balls, seed=seed)
 

@@ -1,0 +1,164 @@
+"""`oneshot <verb>`: the command line. Parsing only; each verb calls one function of a stage.
+
+Heavy modules (mujoco, torch, lerobot) are imported inside the verb that needs them, so `oneshot --help` and
+`oneshot <verb> --help` answer at once. Errors a user can fix are one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+BAG_FORMATS = ("ros1", "mcap", "sqlite3")
+
+
+class UserError(Exception):
+    """A problem with the user's input: printed as one line, exit code 2."""
+
+
+def _xy(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not 'X,Y' in metres (e.g. 0.02,0.13)") from exc
+    return (x, y)
+
+
+def _infer_format(out: Path, fmt: str | None) -> str:
+    if fmt:
+        return fmt
+    return "ros1" if out.suffix == ".bag" else "mcap"
+
+
+def _add_twin_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("twin settings")
+    g.add_argument("--seed", type=int, default=0, help="randomizes container positions, ball count, speeds, tremor (default 0)")
+    g.add_argument("--balls", type=int, default=None, help="number of steel balls (default: drawn from 270-330 by the seed)")
+    g.add_argument("--radius", type=float, default=None, help="ball radius in m (default 0.005)")
+    g.add_argument("--source-xy", type=_xy, default=None, metavar="X,Y", help="source container centre on the table, m (given positions are not shifted by the seed)")
+    g.add_argument("--target-xy", type=_xy, default=None, metavar="X,Y", help="target container centre on the table, m")
+    g.add_argument("--width", type=int, default=None, help="camera image width in pixels (default 640)")
+    g.add_argument("--height", type=int, default=None, help="camera image height in pixels (default 480)")
+
+
+def _base_config(args: argparse.Namespace):
+    import dataclasses
+
+    from .twin.config import TwinConfig
+
+    cfg = TwinConfig()
+    if args.radius is not None:
+        cfg = cfg.replace(ball_radius=args.radius)
+    if args.source_xy is not None:
+        cfg = cfg.replace(source=dataclasses.replace(cfg.source, position=args.source_xy))
+    if args.target_xy is not None:
+        cfg = cfg.replace(target=dataclasses.replace(cfg.target, position=args.target_xy))
+    if args.width is not None or args.height is not None:
+        cam = dataclasses.replace(cfg.camera, width=args.width or cfg.camera.width, height=args.height or cfg.camera.height)
+        scale = cam.height / 480.0
+        cfg = cfg.replace(camera=dataclasses.replace(cam, fx=cfg.camera.fx * scale, fy=cfg.camera.fy * scale))
+    return cfg
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from .twin.recorder import record_demonstration
+
+    out = Path(args.out)
+    fmt = _infer_format(out, args.format)
+    summary = record_demonstration(out, fmt, seed=args.seed, n_balls=args.balls, operator=args.operator,
+                                   overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
+                                   shift_containers=args.source_xy is None and args.target_xy is None)
+    print("\n".join(summary.lines()))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
+    from .twin.recorder import record_demonstration
+
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
+    print(f"[1/1] recording a human demonstration in the twin -> {bag}")
+    summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
+                                   overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
+                                   shift_containers=args.source_xy is None and args.target_xy is None)
+    print("\n".join(summary.lines()))
+    print(f"done: the demonstration bag is at {bag.resolve()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="oneshot",
+        description="One demonstration of a contact-rich task in, a LeRobot policy out. Stages read and write "
+                    "artefacts (rosbags, LeRobot v3.0 datasets, policy folders); the MuJoCo twin of the scooping "
+                    "cell stands in for the robot.",
+    )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"oneshot-lerobot {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+
+    p = sub.add_parser("record", help="record a demonstration in the twin and write it as a rosbag",
+                       description="Run the twin's human demonstrator (or the robot replaying its path) and write "
+                                   "a real rosbag with Kinect-style RGB-D topics, ground-truth /tf and /demo/phase, "
+                                   "and for robot episodes /wrist/ft and /joint_states.")
+    p.add_argument("--out", required=True, help="output bag: a .bag file (ros1) or a bag folder (mcap, sqlite3)")
+    p.add_argument("--format", choices=BAG_FORMATS, default=None, help="bag storage (default: ros1 for *.bag, else mcap)")
+    p.add_argument("--operator", choices=("human", "robot"), default="human",
+                   help="who moves the scoop: the human hand (demonstration) or the arm replaying it (default human)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_twin_options(p)
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
+                       description="Record a demonstration in the twin as a rosbag and report what it holds.")
+    p.add_argument("--out", default="out/demo", help="folder for everything the run makes (default out/demo)")
+    p.add_argument("--format", choices=BAG_FORMATS, default="ros1", help="bag storage (default ros1)")
+    p.add_argument("--overwrite", action="store_true", help="replace outputs of an earlier run")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_twin_options(p)
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def _known_errors() -> tuple[type[BaseException], ...]:
+    """Exception types that mean 'bad input' (one line, exit 2); imported only after a verb ran."""
+    errors: list[type[BaseException]] = [UserError, FileExistsError]
+    mods = sys.modules
+    if "oneshot_lerobot.twin.config" in mods:
+        errors.append(mods["oneshot_lerobot.twin.config"].TwinConfigError)
+    if "oneshot_lerobot.twin.robot" in mods:
+        errors.append(mods["oneshot_lerobot.twin.robot"].UnreachablePose)
+    if "oneshot_lerobot.twin.rendering" in mods:
+        errors.append(mods["oneshot_lerobot.twin.rendering"].RenderingUnavailable)
+    return tuple(errors)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "verb", None):
+        parser.print_help()
+        return EXIT_USAGE
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("oneshot: interrupted; nothing half-written was left at the output", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - sorted into user errors and bugs below
+        if isinstance(exc, _known_errors()):
+            print(f"oneshot {args.verb}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())
