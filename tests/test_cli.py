@@ -1,0 +1,77 @@
+"""The command line: light to start, one clear line and exit code 2 for bad input, nothing left behind."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.conftest import REPO_ROOT
+
+ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
+
+
+def _run(*args, timeout=120):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run([*ONESHOT, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO_ROOT, env=env)
+
+
+def test_help_imports_no_heavy_module():
+    code = (
+        "import sys\n"
+        "from oneshot_lerobot.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "try:\n    main(['record', '--help'])\nexcept SystemExit:\n    pass\n"
+        "heavy = [m for m in ('mujoco', 'torch', 'lerobot', 'cv2', 'rosbags') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO_ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert "record" in proc.stdout and "demo" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["--balls", "0"], "n_balls=0"),
+        (["--radius", "-0.001"], "radius must be > 0"),
+        (["--source-xy", "0.6,0.1"], "does not fit on the"),
+        (["--source-xy", "oops"], "is not 'X,Y'"),
+        (["--format", "zip"], "invalid choice"),
+    ],
+)
+def test_bad_settings_one_line_exit_2(tmp_path, args, fragment):
+    out = tmp_path / "x.bag"
+    proc = _run("record", "--out", str(out), "--quiet", *args)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert fragment in last
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_existing_output_refused(tmp_path):
+    out = tmp_path / "mine.bag"
+    out.write_text("keep me")
+    proc = _run("record", "--out", str(out), "--quiet", "--balls", "10")
+    assert proc.returncode == 2
+    assert "--overwrite" in proc.stderr and "Traceback" not in proc.stderr
+    assert out.read_text() == "keep me"
+
+
+def test_ctrl_c_leaves_no_partial_bag(tmp_path):
+    out = tmp_path / "demo"
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([*ONESHOT, "record", "--out", str(out), "--format", "mcap", "--quiet", "--balls", "30"],
+                            cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(".partial" in p.name for p in tmp_path.iterdir()):
+        time.sleep(0.05)
+    assert any(".partial" in p.name for p in tmp_path.iterdir()), "the recording never started"
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert list(tmp_path.iterdir()) == []
