@@ -12,6 +12,7 @@ Poses are (position (3,), quaternion w,x,y,z (4,)) in the world frame, SI units.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,7 @@ IMPEDANCE_KP_ROT = 250.0  # 1/s^2
 IMPEDANCE_DAMPING_RATIO = 1.0
 NULLSPACE_KP = 20.0  # 1/s^2 towards the posture
 NULLSPACE_DAMPING_RATIO = 1.0
+DYNAMICS_UPDATE_STEPS = 5  # physics steps between refreshes of Lambda and the null-space projector (10 ms)
 LAMBDA_DAMPING = 1e-4  # regularizes (J M^-1 J^T)^-1 near singularities
 IK_DAMPING = 1e-3
 IK_MAX_ITERATIONS = 300
@@ -51,14 +53,13 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 
 def orientation_error(q_target: np.ndarray, q_current: np.ndarray) -> np.ndarray:
     """Rotation vector (rad, world frame) that takes q_current onto q_target, the short way round."""
-    dq = quat_mul(q_target, quat_conj(q_current))
-    if dq[0] < 0.0:
-        dq = -dq
-    s = np.linalg.norm(dq[1:])
-    if s < 1e-12:
-        return np.zeros(3)
-    angle = 2.0 * np.arctan2(s, dq[0])
-    return dq[1:] / s * angle
+    import mujoco
+
+    neg, dq, out = np.empty(4), np.empty(4), np.empty(3)
+    mujoco.mju_negQuat(neg, q_current)
+    mujoco.mju_mulQuat(dq, q_target, neg)
+    mujoco.mju_quat2Vel(out, dq, 1.0)
+    return out
 
 
 def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
@@ -69,22 +70,33 @@ def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
     return np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * axis])
 
 
-def kinematic_law(pos: np.ndarray, quat: np.ndarray, f: np.ndarray, df: np.ndarray, *, dt: float,
-                  k1: float = KINEMATIC_K1, k2: float = KINEMATIC_K2) -> tuple[np.ndarray, np.ndarray]:
-    """Paper eq. 2 on a pose: step = k1 (f + k2 df), f = (position error, rotation-vector error), speed-limited.
+def kinematic_law(pos: np.ndarray, quat: np.ndarray, f: np.ndarray, df: np.ndarray | None, *, dt: float,
+                  k1: float = KINEMATIC_K1, k2: float = KINEMATIC_K2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Paper eq. 2 on a pose: step = k1 (f + k2 df), f = (position error, world rotation-vector error), with the
+    step's linear and angular speed capped at MAX_SETPOINT_SPEED / MAX_SETPOINT_ANGULAR_SPEED.
 
-    Returns the next set-point (position, quaternion)."""
-    step = k1 * (f + k2 * df)
+    Returns (next position, next quaternion, the step as a 6-vector twist * dt)."""
+    import mujoco
+
+    step = k1 * f if (df is None or k2 == 0.0) else k1 * (f + k2 * df)
     lin, ang = step[:3], step[3:]
     lin_cap, ang_cap = MAX_SETPOINT_SPEED * dt, MAX_SETPOINT_ANGULAR_SPEED * dt
-    n = np.linalg.norm(lin)
+    n = math.sqrt(lin @ lin)
     if n > lin_cap:
-        lin = lin * (lin_cap / n)
-    n = np.linalg.norm(ang)
-    if n > ang_cap:
-        ang = ang * (ang_cap / n)
-    new_quat = quat_mul(quat_from_rotvec(ang), quat)
-    return pos + lin, new_quat / np.linalg.norm(new_quat)
+        lin *= lin_cap / n
+    angle = math.sqrt(ang @ ang)
+    if angle > ang_cap:
+        ang *= ang_cap / angle
+        angle = ang_cap
+    new_quat = np.empty(4)
+    if angle > 1e-12:
+        rot = np.empty(4)
+        mujoco.mju_axisAngle2Quat(rot, ang / angle, angle)
+        mujoco.mju_mulQuat(new_quat, rot, quat)
+        mujoco.mju_normalize4(new_quat)
+    else:
+        new_quat[:] = quat
+    return pos + lin, new_quat, step
 
 
 @dataclass
@@ -104,18 +116,40 @@ class ImpedanceController:
         self.kd = 2.0 * IMPEDANCE_DAMPING_RATIO * np.sqrt(self.kp)
         self.kd_null = 2.0 * NULLSPACE_DAMPING_RATIO * np.sqrt(NULLSPACE_KP)
         nv = self.model.nv
-        self._jacp = np.zeros((3, nv))
-        self._jacr = np.zeros((3, nv))
+        self._jac_full = np.zeros((6, nv))  # rows 0-2 translational, 3-5 rotational (mj_jacSite writes views)
         self._dofs = np.asarray(self.dof_adr)
-        self._eye = np.eye(len(self._dofs))
+        lo, n = int(self._dofs[0]), len(self._dofs)
+        # the arm's dofs are one contiguous chain: slicing (a view) instead of fancy indexing (a copy)
+        self._dof_slice = slice(lo, lo + n) if np.array_equal(self._dofs, np.arange(lo, lo + n)) else self._dofs
+        self._qpos_slice = self.qpos_adr
+        self._eye = np.eye(n)
+        self._reg = LAMBDA_DAMPING * np.eye(6)
         self._site_quat = np.zeros(4)
+        self._neg = np.zeros(4)
+        self._dq = np.zeros(4)
+        self._rot_err = np.zeros(3)
         self._inertia = ArmInertia(self.model, self._dofs)
+        self._steps_since_dynamics = DYNAMICS_UPDATE_STEPS  # forces an update on the first call
+        self._lam = np.eye(6)
+        self._null_m = np.zeros((n, n))
 
     def site_pose(self) -> tuple[np.ndarray, np.ndarray]:
         import mujoco
 
         mujoco.mju_mat2Quat(self._site_quat, self.data.site_xmat[self.site])
         return self.data.site_xpos[self.site].copy(), self._site_quat.copy()
+
+    def _update_dynamics(self, jac: np.ndarray) -> None:
+        """Operational-space inertia Lambda and the posture projector N M, from the current configuration.
+
+        They change with the arm's posture, slowly next to the 2 ms step, so they are refreshed every
+        DYNAMICS_UPDATE_STEPS steps; the Jacobian itself is fresh every step."""
+        m_arm = self._inertia.block(self.data)
+        m_inv = np.linalg.inv(m_arm)
+        m_inv_jt = m_inv @ jac.T
+        self._lam = np.linalg.inv(jac @ m_inv_jt + self._reg)
+        jbar = m_inv_jt @ self._lam
+        self._null_m = (self._eye - jac.T @ jbar.T) @ m_arm
 
     def torques(self, target_pos: np.ndarray, target_quat: np.ndarray, wrench: np.ndarray,
                 target_vel: np.ndarray | None = None) -> np.ndarray:
@@ -126,26 +160,28 @@ class ImpedanceController:
         import mujoco
 
         m, d = self.model, self.data
-        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site)
-        dofs = self._dofs
-        jac = np.vstack([self._jacp[:, dofs], self._jacr[:, dofs]])
-        qvel = d.qvel[dofs]
-        pos, quat = self.site_pose()
-        err = np.concatenate([target_pos - pos, orientation_error(target_quat, quat)])
+        full = self._jac_full
+        mujoco.mj_jacSite(m, d, full[:3], full[3:], self.site)
+        jac = full[:, self._dof_slice]
+        qvel = d.qvel[self._dof_slice]
+        mujoco.mju_mat2Quat(self._site_quat, d.site_xmat[self.site])
+        # rotation error in the world frame: target * current^-1 as a rotation vector
+        mujoco.mju_negQuat(self._neg, self._site_quat)
+        mujoco.mju_mulQuat(self._dq, target_quat, self._neg)
+        mujoco.mju_quat2Vel(self._rot_err, self._dq, 1.0)
+        err = np.concatenate([target_pos - d.site_xpos[self.site], self._rot_err])
+        self._steps_since_dynamics += 1
+        if self._steps_since_dynamics >= DYNAMICS_UPDATE_STEPS:
+            self._update_dynamics(jac)
+            self._steps_since_dynamics = 0
         vel = jac @ qvel
-        m_arm = self._inertia.block(d)
-        m_inv = np.linalg.inv(m_arm)
-        lam_inv = jac @ m_inv @ jac.T
-        lam = np.linalg.inv(lam_inv + LAMBDA_DAMPING * np.eye(6))
-        accel = self.kp * err - self.kd * (vel if target_vel is None else vel - target_vel)
-        tau = jac.T @ (lam @ accel + wrench)
+        if target_vel is not None:
+            vel -= target_vel
+        tau = jac.T @ (self._lam @ (self.kp * err - self.kd * vel) + wrench)
         # null space: posture, projected so it does not disturb the TCP (dynamically consistent projector)
-        jbar = m_inv @ jac.T @ lam
-        null = self._eye - jac.T @ jbar.T
-        q = d.qpos[self.qpos_adr]
-        tau += null @ (m_arm @ (NULLSPACE_KP * (self.posture - q) - self.kd_null * qvel))
-        tau += d.qfrc_bias[dofs]
-        return np.clip(tau, -self.effort_limit, self.effort_limit)
+        tau += self._null_m @ (NULLSPACE_KP * (self.posture - d.qpos[self._qpos_slice]) - self.kd_null * qvel)
+        tau += d.qfrc_bias[self._dof_slice]
+        return np.clip(tau, -self.effort_limit, self.effort_limit, out=tau)
 
 
 class ArmInertia:

@@ -39,6 +39,8 @@ class ArmDriver:
         self.target = self.setpoint
         self.wrench = np.zeros(6)
         self._zero6 = np.zeros(6)
+        acts = np.asarray(ix.arm_actuators)
+        self._actuators = slice(int(acts[0]), int(acts[0]) + len(acts)) if np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))) else acts
 
     def plan_start(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
         """Joint configuration that puts the TCP at (pos, quat); becomes the null-space posture."""
@@ -78,7 +80,6 @@ class ArmDriver:
         sim = self.sim
         pos, quat = self.setpoint
         err = np.concatenate([self.target[0] - pos, orientation_error(self.target[1], quat)])
-        new_pos, new_quat = kinematic_law(pos, quat, err, self._zero6, dt=sim.dt, k1=SETPOINT_K1)
-        velocity = np.concatenate([(new_pos - pos) / sim.dt, orientation_error(new_quat, quat) / sim.dt])
+        new_pos, new_quat, step = kinematic_law(pos, quat, err, None, dt=sim.dt, k1=SETPOINT_K1)
         self.setpoint = (new_pos, new_quat)
-        sim.data.ctrl[sim.index.arm_actuators] = self.controller.torques(new_pos, new_quat, self.wrench, velocity)
+        sim.data.ctrl[self._actuators] = self.controller.torques(new_pos, new_quat, self.wrench, step / sim.dt)
