@@ -243,4 +243,4 @@ def _progress(total_frames: int, enabled: bool, desc: str):
         return _NoBar()
     from tqdm import tqdm
 
-    return tqdm(total=total_frames, desc=desc, unit="frame")
+    return tqdm(total=total_frames, desc=desc, unit="frame", mininterval=0.5)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .baxter import BAXTER_RIGHT_ARM, HOME_QPOS
+from .baxter import HOME_QPOS
 from .control import ImpedanceController, kinematic_law, orientation_error, solve_ik_multistart
 
 IK_RANDOM_STARTS = 24
@@ -27,14 +27,22 @@ class ArmDriver:
             raise ValueError("ArmDriver needs a twin built with operator='robot'")
         self.sim = sim
         ix = sim.index
-        self.lower = np.array([j.lower for j in BAXTER_RIGHT_ARM])
-        self.upper = np.array([j.upper for j in BAXTER_RIGHT_ARM])
-        self.effort = np.array([j.effort for j in BAXTER_RIGHT_ARM])
-        self.controller = ImpedanceController(sim.model, sim.data, ix.tcp_site, ix.arm_qpos, ix.arm_dof,
-                                              self.effort, HOME_QPOS.copy())
+        model = sim.model
+        # limits as the model has them (Baxter's by default; a user's MJCF arm brings its own)
+        joint_ids = model.dof_jntid[ix.arm_dof]
+        self.lower = model.jnt_range[joint_ids, 0].copy()
+        self.upper = model.jnt_range[joint_ids, 1].copy()
+        unlimited = ~model.jnt_limited[joint_ids].astype(bool)
+        self.lower[unlimited], self.upper[unlimited] = -np.pi, np.pi
+        self.effort = np.abs(model.actuator_ctrlrange[ix.arm_actuators, 1]).copy()
         rng = np.random.default_rng(IK_SEED)
-        self._starts = [HOME_QPOS.copy()] + [rng.uniform(self.lower * 0.8, self.upper * 0.8) for _ in range(IK_RANDOM_STARTS)]
-        self.q_start = HOME_QPOS.copy()
+        home = np.clip(HOME_QPOS, self.lower, self.upper)
+        mid, half = (self.upper + self.lower) / 2, (self.upper - self.lower) / 2
+        self._starts = [home] + [mid + rng.uniform(-0.8, 0.8, len(mid)) * half for _ in range(IK_RANDOM_STARTS)]
+        self._home = home
+        self.controller = ImpedanceController(sim.model, sim.data, ix.tcp_site, ix.arm_qpos, ix.arm_dof,
+                                              self.effort, home.copy())
+        self.q_start = home.copy()
         self.setpoint = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
         self.target = self.setpoint
         self.wrench = np.zeros(6)
@@ -50,7 +58,7 @@ class ArmDriver:
         ix = sim.index
         scratch = mujoco.MjData(sim.model)
         q, err = solve_ik_multistart(sim.model, scratch, ix.tcp_site, ix.arm_qpos, ix.arm_dof, np.asarray(pos),
-                                     np.asarray(quat), self._starts, self.lower, self.upper, posture=HOME_QPOS)
+                                     np.asarray(quat), self._starts, self.lower, self.upper, posture=self._home)
         if err > IK_ACCEPT_ERROR:
             raise UnreachablePose(f"TCP pose {np.round(pos, 3).tolist()} is out of the arm's reach (IK error {err:.3f})")
         self.q_start = q

@@ -152,8 +152,12 @@ def _build(cfg: TwinConfig):
 
 def build_model(cfg: TwinConfig):
     """Compile the cell: returns (MjModel, SceneIndex)."""
+    import warnings
+
     spec, geometry, markers = _build(cfg)
-    model = spec.compile()
+    with warnings.catch_warnings():  # an attached user arm warns about its (deliberately) empty name prefix
+        warnings.simplefilter("ignore")
+        model = spec.compile()
     return model, index_model(model, cfg, geometry, markers)
 
 
@@ -177,7 +181,16 @@ def index_model(model, cfg: TwinConfig, geometry: ScoopGeometry, markers: tuple[
         jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in JOINT_NAMES]
         arm_qpos = model.jnt_qposadr[jids].copy()
         arm_dof = model.jnt_dofadr[jids].copy()
-        arm_act = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor_{name}") for name in JOINT_NAMES])
+        if min(jids) < 0:
+            raise ValueError(f"the arm has no joints named {', '.join(JOINT_NAMES)} (found: "
+                             f"{[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]})")
+        # the motor of each joint, found by its transmission (a user's MJCF need not name its actuators)
+        by_joint = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)
+                    if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
+        missing = [name for name, j in zip(JOINT_NAMES, jids) if j not in by_joint]
+        if missing:
+            raise ValueError(f"the arm's joints {missing} have no actuator: each needs a torque motor")
+        arm_act = np.array([by_joint[j] for j in jids])
         hand_qpos = hand_act = np.zeros(0, dtype=int)
         hand_body = model.body_parentid[scoop]
     else:
@@ -409,9 +422,13 @@ def _attach_user_arm(spec, cfg: TwinConfig):
     controller cannot drive it."""
     import mujoco
 
+    import warnings
+
     arm = mujoco.MjSpec.from_file(cfg.arm_mjcf)
     frame = spec.worldbody.add_frame(pos=list(cfg.robot_base))
-    frame.attach_body(arm.worldbody.first_body(), "", "")
+    with warnings.catch_warnings():  # names are kept as they are (s0..w2 must stay findable): no prefix
+        warnings.simplefilter("ignore")
+        frame.attach_body(arm.worldbody.first_body(), "", "")
     site = spec.site(cfg.arm_ee_site)
     if site is None:
         raise ValueError(f"{cfg.arm_mjcf}: no site named {cfg.arm_ee_site!r} to hang the scoop from")

@@ -92,3 +92,43 @@ def test_depth_matches_geometry(small_cfg):
     z_depth = -pos[2] / ray_world[2]  # camera-frame z at which the ray meets the table top (z = 0)
     assert abs(int(depth[v, u]) - z_depth * 1000.0) <= 3
     sim.close()
+
+
+def test_another_arm_can_be_swapped_in():
+    """A user's MJCF arm (joints s0..w2 with torque motors, unnamed) holds the scoop at its end-effector site, and
+    the impedance loop drives it with the limits its file declares."""
+    import mujoco
+
+    from oneshot_lerobot.twin.robot import ArmDriver
+    from oneshot_lerobot.twin.sim import TwinSim
+    from tests.conftest import REPO_ROOT
+
+    arm_xml = REPO_ROOT / "tests" / "twin" / "assets" / "user_arm.xml"
+    cfg = small_config(operator="robot", n_balls=5, arm_mjcf=str(arm_xml), arm_ee_site="tool_flange")
+    sim = TwinSim(cfg)
+    ix = sim.index
+    assert sim.model.body_parentid[ix.scoop_body] == mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, "l7")
+    arm = ArmDriver(sim)
+    assert arm.effort.tolist() == [50, 100, 50, 50, 15, 15, 15]
+    assert arm.upper[1] == 2.0  # the user's range, not Baxter's
+    sim.data.qpos[ix.arm_qpos] = [0.2, 0.6, 0.0, 0.9, 0.0, 0.3, 0.0]
+    mujoco.mj_forward(sim.model, sim.data)
+    pos, quat = sim.tcp_pose()
+    arm.plan_start(pos, quat)
+    arm.command(pos + [0.0, 0.03, -0.02], quat)
+    for _ in range(750):  # 1.5 s
+        arm.physics_step()
+        mujoco.mj_step(sim.model, sim.data)
+    reached, _ = sim.tcp_pose()
+    assert np.linalg.norm(reached - (pos + [0.0, 0.03, -0.02])) < 0.005
+
+
+def test_arm_without_the_named_joints_is_refused(tmp_path):
+    from oneshot_lerobot.twin.scene import build_model
+    from tests.conftest import REPO_ROOT
+
+    text = (REPO_ROOT / "tests" / "twin" / "assets" / "user_arm.xml").read_text().replace('"w2"', '"wrist_roll"')
+    bad = tmp_path / "arm.xml"
+    bad.write_text(text)
+    with pytest.raises(ValueError, match="no joints named"):
+        build_model(small_config(operator="robot", n_balls=5, arm_mjcf=str(bad), arm_ee_site="tool_flange"))
