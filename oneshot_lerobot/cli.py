@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 
 EXIT_USAGE = 2
+REPO_ROOT = Path(__file__).resolve().parents[1]
+TWIN_RECIPE = REPO_ROOT / "datasets" / "recipes" / "twin_kinect.yaml"
 BAG_FORMATS = ("ros1", "mcap", "sqlite3")
 
 
@@ -55,7 +57,7 @@ def _base_config(args: argparse.Namespace):
         cfg = cfg.replace(source=dataclasses.replace(cfg.source, position=args.source_xy))
     if args.target_xy is not None:
         cfg = cfg.replace(target=dataclasses.replace(cfg.target, position=args.target_xy))
-    if args.width is not None or args.height is not None:
+    if getattr(args, "width", None) is not None or getattr(args, "height", None) is not None:
         cam = dataclasses.replace(cfg.camera, width=args.width or cfg.camera.width, height=args.height or cfg.camera.height)
         scale = cam.height / 480.0
         cfg = cfg.replace(camera=dataclasses.replace(cam, fx=cfg.camera.fx * scale, fy=cfg.camera.fy * scale))
@@ -74,6 +76,44 @@ def cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recipe_with_defs(path: str, msg_defs: list[str] | None):
+    from .bags.recipe import Recipe, load_recipe
+
+    recipe = load_recipe(path)
+    if msg_defs:
+        recipe = Recipe(**{**recipe.__dict__, "msg_definitions": tuple(recipe.msg_definitions) + tuple(
+            str(Path(d).resolve()) for d in msg_defs)})
+    return recipe
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from .bags.inspect import format_report, inspect_bag, suggest_recipe, write_recipe
+
+    reports = []
+    for bag in args.bags:
+        report = inspect_bag(Path(bag), args.msg_def or ())
+        reports.append(report)
+        print(format_report(report))
+    if args.recipe_out:
+        recipe = suggest_recipe(reports, fps=args.fps, task=args.task)
+        write_recipe(recipe, Path(args.recipe_out), reports, overwrite=args.overwrite)
+        print(f"suggested recipe written to {args.recipe_out}: edit it, then `oneshot convert ... --recipe {args.recipe_out}`")
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    import os
+
+    from .bags.convert import convert_bags
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    recipe = _recipe_with_defs(args.recipe, args.msg_def)
+    summary = convert_bags([Path(b) for b in args.bags], recipe, Path(args.out), repo_id=args.repo_id,
+                           workers=args.workers, overwrite=args.overwrite, vcodec=args.vcodec, quiet=args.quiet)
+    print("\n".join(summary.lines()))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
     from .twin.recorder import record_demonstration
@@ -81,12 +121,28 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    print(f"[1/1] recording a human demonstration in the twin -> {bag}")
+    steps = 3
+    print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
                                    shift_containers=args.source_xy is None and args.target_xy is None)
     print("\n".join(summary.lines()))
-    print(f"done: the demonstration bag is at {bag.resolve()}")
+
+    import os
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    from .bags.convert import convert_bags
+    from .bags.inspect import format_report, inspect_bag
+
+    print(f"\n[2/{steps}] inspecting {bag}")
+    print(format_report(inspect_bag(bag)))
+    dataset = out_dir / "dataset"
+    print(f"\n[3/{steps}] converting it with {TWIN_RECIPE.relative_to(REPO_ROOT)} -> {dataset}")
+    converted = convert_bags([bag], _recipe_with_defs(str(TWIN_RECIPE), None), dataset, overwrite=args.overwrite,
+                             quiet=args.quiet)
+    print("\n".join(converted.lines()))
+    print(f"\ndone: bag {bag.resolve()}\n      dataset {dataset.resolve()} "
+          f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))")
     return 0
 
 
@@ -115,8 +171,37 @@ def build_parser() -> argparse.ArgumentParser:
     _add_twin_options(p)
     p.set_defaults(func=cmd_record)
 
+    p = sub.add_parser("inspect", help="what a bag holds: topics, rates, gaps, stamp skews, images; a recipe",
+                       description="Print, per bag: storage format, duration, and per topic the type, count, mean "
+                                   "rate, gaps, header-vs-log stamp skew (median, p95), image sizes and encodings. "
+                                   "With --recipe-out, write a suggested recipe to edit and pass to `convert`.")
+    p.add_argument("bags", nargs="+", metavar="BAG", help="ROS1 .bag, ROS2 bag folder (sqlite3/mcap), or bare .mcap/.db3")
+    p.add_argument("--recipe-out", metavar="FILE", help="write a suggested recipe (YAML) here")
+    p.add_argument("--fps", type=int, default=30, help="fps of the suggested recipe (default 30)")
+    p.add_argument("--task", default=None, help="task string of the suggested recipe")
+    p.add_argument("--msg-def", action="append", metavar="FILE", help=".msg/.idl file (or folder) for types the bag lacks; repeatable")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --recipe-out file")
+    p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("convert", help="rosbags -> a LeRobot v3.0 dataset, per a recipe",
+                       description="Convert bags into one LeRobot v3.0 dataset (one episode per bag or per the "
+                                   "recipe's split) through LeRobot's own writer: RGB as video, depth lossless "
+                                   "(16-bit PNG, exact mm), zero-order-hold alignment onto the fps grid with "
+                                   "staleness bounds, provenance in meta/conversion.json.")
+    p.add_argument("bags", nargs="+", metavar="BAG")
+    p.add_argument("--recipe", required=True, help="recipe YAML (see datasets/recipes/; `oneshot inspect --recipe-out` suggests one)")
+    p.add_argument("--out", required=True, help="dataset root folder to create")
+    p.add_argument("--repo-id", default=None, help="dataset repo id (default local/<out folder name>)")
+    p.add_argument("--workers", type=int, default=1, help="bags converted in parallel processes (default 1)")
+    p.add_argument("--vcodec", default="libsvtav1", choices=("libsvtav1", "h264", "hevc"), help="RGB video codec (default libsvtav1)")
+    p.add_argument("--msg-def", action="append", metavar="FILE", help=".msg/.idl file (or folder) for types the bag lacks; repeatable")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_convert)
+
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
-                       description="Record a demonstration in the twin as a rosbag and report what it holds.")
+                       description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "
+                                   "LeRobot dataset with the shipped Kinect recipe, and report what each holds.")
     p.add_argument("--out", default="out/demo", help="folder for everything the run makes (default out/demo)")
     p.add_argument("--format", choices=BAG_FORMATS, default="ros1", help="bag storage (default ros1)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs of an earlier run")
@@ -136,6 +221,13 @@ def _known_errors() -> tuple[type[BaseException], ...]:
         errors.append(mods["oneshot_lerobot.twin.robot"].UnreachablePose)
     if "oneshot_lerobot.twin.rendering" in mods:
         errors.append(mods["oneshot_lerobot.twin.rendering"].RenderingUnavailable)
+    for module, names in (("oneshot_lerobot.bags.recipe", ("RecipeError",)),
+                          ("oneshot_lerobot.bags.reader", ("BagReadError",)),
+                          ("oneshot_lerobot.bags.decoders", ("DecodeError",)),
+                          ("oneshot_lerobot.bags.align", ("AlignmentError",)),
+                          ("oneshot_lerobot.bags.convert", ("ConversionError",))):
+        if module in mods:
+            errors.extend(getattr(mods[module], n) for n in names)
     return tuple(errors)
 
 
