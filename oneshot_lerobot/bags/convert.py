@@ -352,8 +352,6 @@ def _stream_matrix(st: _Stream, dtype: str) -> np.ndarray:
 def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vcodec: str = DEFAULT_VCODEC,
                       progress_position: int | None = 0, quiet: bool = False) -> dict[str, Any]:
     """Convert one bag into a fresh LeRobot dataset at `root` (which must not exist). Returns its provenance."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     from .decoders import decode_depth_mm, decode_rgb
     from .depth import DepthHistogram, depth_frame_value, write_depth_stats
     from .reader import deserialize, opened_bag
@@ -363,6 +361,8 @@ def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vc
     windows = episode_windows(scan, recipe)
     plans = [plan_episode(scan, recipe, w) for w in windows]
     features = dataset_features(scan, recipe)
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # heavy (torch): only once the bag is known good
+
     matrices = {st.spec.key: _stream_matrix(st, st.spec.dtype) for st in scan.streams if st.spec.key in features}
     nan_fill = {k: (np.full(m.shape[1], np.nan, dtype=m.dtype) if m.dtype.kind == "f" else
                     np.full(m.shape[1], CATEGORY_UNKNOWN, dtype=m.dtype)) for k, m in matrices.items()}
@@ -443,7 +443,8 @@ def _write_episode(ds, reader, plan: EpisodePlan, images, matrices, nan_fill, re
             for i in [i for i in cache[t] if i < nxt]:
                 del cache[t][i]
 
-    for conn, _log_ns, raw in reader.messages(connections=conns):
+    # no camera: nothing to decode (and rosbags reads every topic when given an empty connection list)
+    for conn, _log_ns, raw in (reader.messages(connections=conns) if conns else ()):
         t = conn.topic
         ordinal[t] += 1
         n = ordinal[t]

@@ -287,10 +287,11 @@ def _parse_camera(c: _Checker, name: Any, raw: Any) -> CameraSpec:
 
 def _parse_stream(c: _Checker, i: int, raw: Any) -> StreamSpec:
     where = f"streams[{i}]"
+    if isinstance(raw, dict) and isinstance(raw.get("key"), str):
+        where = f"streams[{i}] ({raw['key']})"  # name the feature, so the user finds the entry
     m = c.mapping(raw, where, {"key", "topic", "type", "field", "joints", "tf", "names", "dtype", "categories",
                                "stamp", "max_age", "required"}, {"key", "topic"})
     key = c.string(m["key"], f"{where}.key")
-    where = f"streams[{i}] ({key})"
     if "/" in key:
         raise c.fail(f"{where}.key", "feature keys may not contain '/' (LeRobot uses them as column names)")
     if key in ("timestamp", "frame_index", "episode_index", "index", "task_index", "task"):
