@@ -32,6 +32,7 @@ HASH_CHUNK = 8 * 1024 * 1024
 PROVENANCE_FILE = "meta/conversion.json"
 RECIPE_COPY = "meta/recipe.yaml"
 DEFAULT_VCODEC = "libsvtav1"
+ENCODER_POLL_S = 0.002  # s between checks of a full video encoder queue
 DEPTH_WRITER_THREADS = 2  # 16-bit PNG encoding of depth runs beside the main loop (it costs ~10 ms a frame)
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
@@ -357,6 +358,10 @@ def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vc
     from .reader import deserialize, opened_bag
 
     t0 = time.perf_counter()
+    from concurrent.futures import ThreadPoolExecutor
+
+    hasher = ThreadPoolExecutor(max_workers=1)  # hashing the bag overlaps the conversion (hashlib frees the GIL)
+    digest = hasher.submit(sha256_of, bag)
     scan = scan_bag(bag, recipe)
     windows = episode_windows(scan, recipe)
     plans = [plan_episode(scan, recipe, w) for w in windows]
@@ -384,11 +389,12 @@ def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vc
         write_depth_stats(root, histograms)
     finally:
         bar.close()
+        hasher.shutdown(wait=True)
     elapsed = time.perf_counter() - t0
     return {
         "bag": bag.name,
         "path": str(bag.resolve()),
-        "sha256": sha256_of(bag),
+        "sha256": digest.result(),
         "size_bytes": sum(p.stat().st_size for p in bag.rglob("*") if p.is_file()) if bag.is_dir() else bag.stat().st_size,
         "topics": scan.topics_in_bag,
         "episodes": [p.report for p in plans],
@@ -435,6 +441,7 @@ def _write_episode(ds, reader, plan: EpisodePlan, images, matrices, nan_fill, re
         for key, m in matrices.items():
             i = int(plan.stream_index[key][k])
             row[key] = m[i] if i >= 0 else nan_fill[key]
+        _wait_for_encoder(ds)
         ds.add_frame(row)
         bar.update(1)
         # free images no later frame uses
@@ -463,6 +470,19 @@ def _write_episode(ds, reader, plan: EpisodePlan, images, matrices, nan_fill, re
     if frame < frames:
         raise ConversionError(f"frames {frame}..{frames - 1} of an episode could not be assembled (images missing)")
     ds.save_episode()
+
+
+def _wait_for_encoder(ds) -> None:
+    """Back-pressure on LeRobot's streaming video encoder.
+
+    LeRobot 0.4.4's StreamingVideoEncoder drops a frame (with a warning) when its queue is full, which suits a live
+    camera but would silently lose data here: a converter reading from disk is faster than the encoder, so it waits
+    until the queue has room instead."""
+    encoder = getattr(ds, "_streaming_encoder", None)
+    queues = getattr(encoder, "_frame_queues", None) or {}
+    for q in queues.values():
+        while q.full():
+            time.sleep(ENCODER_POLL_S)
 
 
 class _NoBar:

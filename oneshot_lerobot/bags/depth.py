@@ -20,6 +20,7 @@ import numpy as np
 
 UINT16_VALUES = 1 << 16
 STATS_FILE = "meta/stats.json"
+STATS_STRIDE = 4  # every 4th pixel of every 4th row: 1/16 of the pixels, ~20x cheaper than all of them
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 
 
@@ -48,19 +49,26 @@ def depth_to_mm(value) -> np.ndarray:
 
 
 class DepthHistogram:
-    """Exact per-millimetre histogram of a depth stream (bincount over 65536 values)."""
+    """Per-millimetre histogram of a depth stream, over every STATS_STRIDE-th pixel of each row and column (as
+    LeRobot subsamples images for its own statistics); min and max come from every pixel."""
 
     def __init__(self) -> None:
         self.counts = np.zeros(UINT16_VALUES, dtype=np.int64)
         self.frames = 0
+        self.lo = UINT16_VALUES - 1
+        self.hi = 0
 
     def add(self, depth_mm: np.ndarray) -> None:
-        self.counts += np.bincount(depth_mm.ravel(), minlength=UINT16_VALUES)
+        sample = depth_mm[::STATS_STRIDE, ::STATS_STRIDE]
+        self.counts += np.bincount(sample.ravel(), minlength=UINT16_VALUES)
+        self.lo = min(self.lo, int(depth_mm.min()))
+        self.hi = max(self.hi, int(depth_mm.max()))
         self.frames += 1
 
     def merge(self, other: "DepthHistogram") -> None:
         self.counts += other.counts
         self.frames += other.frames
+        self.lo, self.hi = min(self.lo, other.lo), max(self.hi, other.hi)
 
     def stats(self) -> dict[str, list]:
         """LeRobot-shaped statistics in mm over every pixel (invalid zeros included: they are data too)."""
@@ -72,7 +80,8 @@ class DepthHistogram:
         mean = float((values * self.counts).sum() / total)
         var = float(((values - mean) ** 2 * self.counts).sum() / total)
         cdf = np.cumsum(self.counts) / total
-        out = {"min": float(nz[0]), "max": float(nz[-1]), "mean": mean, "std": var ** 0.5}
+        del nz
+        out = {"min": float(self.lo), "max": float(self.hi), "mean": mean, "std": var ** 0.5}
         out.update({name: float(np.searchsorted(cdf, q)) for name, q in QUANTILES.items()})
         shaped = {k: [[[v]]] for k, v in out.items()}
         shaped["count"] = [int(self.frames)]
