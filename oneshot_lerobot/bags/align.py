@@ -87,8 +87,13 @@ def frame_times(start_ns: int, end_ns: int, fps: int) -> np.ndarray:
 
 def align(stream: StreamTiming, frames_ns: np.ndarray) -> StreamAlignment:
     """Zero-order hold of `stream` onto `frames_ns`: the latest sample at or before each frame."""
+    idx = np.searchsorted(stream.stamps, frames_ns, side="right").astype(np.int64) - 1
+    return alignment_from_index(stream, frames_ns, idx)
+
+
+def alignment_from_index(stream: StreamTiming, frames_ns: np.ndarray, idx: np.ndarray) -> StreamAlignment:
+    """The accounting of a zero-order hold already decided (idx[k] = sample of frame k, -1 = none)."""
     stamps = stream.stamps
-    idx = np.searchsorted(stamps, frames_ns, side="right").astype(np.int64) - 1
     have = idx >= 0
     age = np.full(frames_ns.shape, np.nan)
     age[have] = (frames_ns[have] - stamps[idx[have]]) / NS_PER_S

@@ -1,14 +1,10 @@
-"""rosbag -> LeRobot v3.0 dataset, through LeRobot's own writer.
+"""rosbag(s) -> one LeRobot v3.0 dataset: orchestration, provenance, atomic output.
 
-Per bag (in its own process when there are several), two passes over the bag:
-1. every wanted topic in one read: stamps of every stream, values of the small ones (wrench, joints, poses, tf,
-   strings), camera intrinsics; images are only stamped, not decoded;
-2. the image topics again, decoding only the messages some frame takes, straight into `add_frame` (RGB goes to
-   LeRobot's streaming video encoder, depth is stored losslessly).
-Frames sit on a fixed-fps grid inside the span where every required stream is fresh (align.py); each episode is
-one bag or one split of it. Bags convert to temporary single-bag datasets in parallel and are merged with LeRobot's
-`aggregate_datasets`. Everything is written into a hidden temporary folder beside `--out` and renamed into place at
-the very end, so a failure or Ctrl-C leaves nothing half-written where the dataset should be.
+Each bag is converted in a single pass by `episode_writer.BagToDataset` (in its own process when there are
+several, into a temporary single-bag dataset), and the parts are merged with LeRobot's `aggregate_datasets`.
+Everything is written into a hidden temporary folder beside `--out` and renamed into place at the very end, so a
+failure or Ctrl-C leaves nothing half-written where the dataset should be. Bags are checked up front (they open,
+have the required topics and known types) before any heavy work starts.
 """
 
 from __future__ import annotations
@@ -18,69 +14,21 @@ import json
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .align import AlignmentError, StreamTiming, align, check_monotonic, frame_times, valid_span
+from .episode_writer import ConversionError
 from .recipe import Recipe, StreamSpec
 
-NS_PER_S = 1_000_000_000
+__all__ = ["ConversionError", "ConversionSummary", "convert_bags", "sha256_of", "write_bag_dataset"]
+
 HASH_CHUNK = 8 * 1024 * 1024
 PROVENANCE_FILE = "meta/conversion.json"
 RECIPE_COPY = "meta/recipe.yaml"
 DEFAULT_VCODEC = "libsvtav1"
-ENCODER_POLL_S = 0.002  # s between checks of a full video encoder queue
-DEPTH_WRITER_THREADS = 2  # 16-bit PNG encoding of depth runs beside the main loop (it costs ~10 ms a frame)
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
-IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
-CATEGORY_UNKNOWN = -1
-TF_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")  # pose of child in parent, quaternion x y z w
-
-
-class ConversionError(ValueError):
-    """A bag or recipe problem found during conversion; one line saying what, where and what to do."""
-
-
-@dataclass
-class EpisodeWindow:
-    """Where one episode sits in its bag (ns, in the stamps' clock)."""
-
-    start_ns: int | None = None
-    end_ns: int | None = None
-
-
-@dataclass
-class _Stream:
-    """What pass 1 collected for one recipe stream."""
-
-    spec: StreamSpec
-    msgtype: str = ""
-    stamps: list[int] = field(default_factory=list)
-    values: list[Any] = field(default_factory=list)
-    skews_ns: list[int] = field(default_factory=list)
-    names: tuple[str, ...] | None = None
-
-
-@dataclass
-class _ImageStream:
-    camera: str
-    kind: str  # "rgb" or "depth"
-    topic: str
-    stamp: str
-    max_age: float
-    required: bool
-    msgtype: str = ""
-    stamps: list[int] = field(default_factory=list)
-    skews_ns: list[int] = field(default_factory=list)
-    shape: tuple[int, ...] | None = None
-
-    @property
-    def key(self) -> str:
-        return f"observation.images.{self.camera}" if self.kind == "rgb" else f"observation.depth.{self.camera}"
 
 
 def sha256_of(path: Path) -> str:
@@ -103,22 +51,7 @@ def _skew_stats(skews_ns: list[int]) -> dict[str, float] | None:
     return {"median_ms": round(float(np.median(a)), 3), "p95_ms": round(float(np.percentile(a, 95)), 3)}
 
 
-# ------------------------------------------------------------------------------------------------ pass 1
-@dataclass
-class BagScan:
-    """Everything pass 1 learns about one bag."""
-
-    path: Path
-    streams: list[_Stream]
-    images: list[_ImageStream]
-    intrinsics: dict[str, dict]
-    markers: list[tuple[int, str]]  # (stamp ns, text) of the episode marker topic
-    first_ns: int
-    last_ns: int
-    topics_in_bag: dict[str, str]
-    unused_messages: dict[str, int]
-
-
+# ------------------------------------------------------------------------------------------------ one bag
 def _resolve_topics(recipe: Recipe, topics_in_bag: dict[str, str], path: Path) -> None:
     """Refuse a bag that lacks a required topic (listing what it has) or carries a topic with another type."""
     wanted: list[tuple[str, bool, str | None]] = []
@@ -144,345 +77,42 @@ def _norm_type(t: str) -> str:
     return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else t
 
 
-def scan_bag(path: Path, recipe: Recipe) -> BagScan:
-    """Pass 1: one read of every wanted topic."""
-    from .decoders import TfBuffer, decode_camera_info, decode_string, flatten, header_stamp_ns, joint_values
-    from .reader import check_types, deserialize, opened_bag
-
-    with opened_bag(path, recipe.msg_definitions) as reader:
-        topics_in_bag = {c.topic: c.msgtype for c in reader.connections}
-        _resolve_topics(recipe, topics_in_bag, path)
-        wanted_topics = recipe.topics() & set(topics_in_bag)
-        tf_topics = {s.topic for s in recipe.streams if s.tf is not None}
-        if tf_topics:  # static transforms complete chains of a /tf lookup
-            wanted_topics |= {t for t in topics_in_bag if topics_in_bag[t] == TF_TYPE and t.endswith("tf_static")}
-        check_types(reader, wanted_topics)
-        streams = [_Stream(spec=s) for s in recipe.streams if s.topic in topics_in_bag]
-        by_topic: dict[str, list[_Stream]] = {}
-        for st in streams:
-            by_topic.setdefault(st.spec.topic, []).append(st)
-            st.msgtype = topics_in_bag[st.spec.topic]
-        images: list[_ImageStream] = []
-        for cam in recipe.cameras:
-            for kind, img in (("rgb", cam.rgb), ("depth", cam.depth)):
-                if img is not None and img.topic in topics_in_bag:
-                    images.append(_ImageStream(cam.name, kind, img.topic, img.stamp, img.max_age, cam.required,
-                                               msgtype=topics_in_bag[img.topic]))
-        image_by_topic = {i.topic: i for i in images}
-        info_topics = {cam.info: cam.name for cam in recipe.cameras if cam.info}
-        intrinsics: dict[str, dict] = {}
-        markers: list[tuple[int, str]] = []
-        tf = TfBuffer()
-        unused: dict[str, int] = {}
-        categories: dict[str, list[str]] = {s.spec.key: list(s.spec.categories or ()) for s in streams
-                                            if s.spec.dtype == "category"}
-        conns = [c for c in reader.connections if c.topic in wanted_topics]
-        first_ns, last_ns = None, None
-        for conn, log_ns, raw in reader.messages(connections=conns):
-            first_ns = log_ns if first_ns is None else first_ns
-            last_ns = log_ns
-            topic = conn.topic
-            msg = deserialize(reader, conn, raw)
-            if topic in image_by_topic:
-                img = image_by_topic[topic]
-                stamp = header_stamp_ns(msg)
-                if img.stamp == "header" and stamp is None:
-                    raise ConversionError(f"{path}: {topic} has no header stamp: use `stamp: log` for it in the recipe")
-                img.stamps.append(stamp if img.stamp == "header" else log_ns)
-                if stamp is not None:
-                    img.skews_ns.append(log_ns - stamp)
-                if img.shape is None:
-                    img.shape = _image_shape(msg, conn.msgtype, img.kind, topic)
-            if topic in info_topics and info_topics[topic] not in intrinsics:
-                intrinsics[info_topics[topic]] = decode_camera_info(msg).to_dict()
-            if topic == recipe.episodes.marker_topic:
-                markers.append((log_ns, decode_string(msg)))
-            if conn.msgtype == TF_TYPE and topic in tf_topics | wanted_topics:
-                tf.add(msg, static=topic.endswith("tf_static"))
-            for st in by_topic.get(topic, ()):
-                spec = st.spec
-                stamp = header_stamp_ns(msg)
-                if spec.tf is not None:
-                    # a new sample whenever the chain parent -> child has a newer (oldest-edge) stamp
-                    value = tf.lookup(*spec.tf)
-                    stamp = tf.stamp_of(*spec.tf)
-                    if value is None or (st.stamps and spec.stamp == "header" and stamp <= st.stamps[-1]):
-                        continue
-                    names = TF_NAMES
-                elif spec.dtype == "category":
-                    text = decode_string(msg, spec.field or "data")
-                    vocab = categories[spec.key]
-                    if text not in vocab and not spec.categories:
-                        vocab.append(text)  # no fixed vocabulary: grow it in order of appearance
-                    value = np.array([vocab.index(text) if text in vocab else CATEGORY_UNKNOWN])
-                    names = (spec.key.rsplit(".", 1)[-1],)
-                elif spec.joints is not None:
-                    value = joint_values(msg, spec.joints, spec.field or "position")
-                    names = tuple(spec.joints)
-                else:
-                    value, names = flatten(msg, spec.field)
-                if spec.stamp == "header" and stamp is None:
-                    raise ConversionError(
-                        f"{path}: {topic} ({conn.msgtype}) has no header stamp: use `stamp: log` for {spec.key} in the recipe")
-                st.stamps.append(stamp if spec.stamp == "header" else log_ns)
-                if stamp is not None:
-                    st.skews_ns.append(log_ns - stamp)
-                st.values.append(np.asarray(value, dtype=np.float64))
-                if st.names is None:
-                    st.names = tuple(spec.names) if spec.names else tuple(names)
-                    if len(st.names) != len(value):
-                        raise ConversionError(f"{recipe.source}: {spec.key}: {len(st.names)} names for "
-                                              f"{len(value)} values from {topic}")
-        for st in streams:
-            if st.spec.dtype == "category":
-                st.names = (st.spec.key.rsplit(".", 1)[-1],)
-                st.spec = StreamSpec(**{**st.spec.__dict__, "categories": tuple(categories[st.spec.key])})
-        if first_ns is None:
-            raise ConversionError(f"{path}: none of the recipe's topics has a message")
-    return BagScan(path=path, streams=streams, images=images, intrinsics=intrinsics, markers=markers,
-                   first_ns=first_ns, last_ns=last_ns, topics_in_bag=topics_in_bag, unused_messages=unused)
-
-
-def _image_shape(msg, msgtype: str, kind: str, topic: str) -> tuple[int, ...]:
-    from .decoders import decode_depth_mm, decode_rgb
-
-    arr = decode_rgb(msg, msgtype, topic=topic) if kind == "rgb" else decode_depth_mm(msg, msgtype, topic=topic)
-    return tuple(arr.shape)
-
-
-# ------------------------------------------------------------------------------------------------ episodes
-def episode_windows(scan: BagScan, recipe: Recipe) -> list[EpisodeWindow]:
-    """How the bag splits into episodes (in the clock of the stamps; ranges are seconds from the bag start)."""
-    split = recipe.episodes
-    if split.split == "whole":
-        return [EpisodeWindow()]
-    if split.split == "time_ranges":
-        return [EpisodeWindow(scan.first_ns + int(a * NS_PER_S), scan.first_ns + int(b * NS_PER_S))
-                for a, b in split.time_ranges]
-    windows, start = [], None
-    for stamp, text in scan.markers:
-        if text == split.marker_start:
-            start = stamp
-        elif text == split.marker_end and start is not None:
-            windows.append(EpisodeWindow(start, stamp))
-            start = None
-    if not windows:
-        raise ConversionError(f"{scan.path}: marker topic {split.marker_topic} has no "
-                              f"{split.marker_start!r} ... {split.marker_end!r} pair: no episode to convert")
-    return windows
-
-
-@dataclass
-class EpisodePlan:
-    """The frames of one episode and, per stream, which sample each frame takes."""
-
-    window: EpisodeWindow
-    frames_ns: np.ndarray
-    stream_index: dict[str, np.ndarray]
-    image_index: dict[str, np.ndarray]
-    report: dict[str, Any]
-
-
-def plan_episode(scan: BagScan, recipe: Recipe, window: EpisodeWindow) -> EpisodePlan:
-    timings = []
-    for st in scan.streams:
-        stamps = np.asarray(st.stamps, dtype=np.int64)
-        check_monotonic(st.spec.key, st.spec.topic, stamps)
-        timings.append(StreamTiming(st.spec.key, stamps, st.spec.max_age, st.spec.required))
-    for img in scan.images:
-        stamps = np.asarray(img.stamps, dtype=np.int64)
-        check_monotonic(img.key, img.topic, stamps)
-        timings.append(StreamTiming(img.key, stamps, img.max_age, img.required))
-    try:
-        lo, hi = valid_span([t for t in timings if t.stamps.size], window.start_ns, window.end_ns)
-    except (AlignmentError, ValueError) as exc:
-        raise ConversionError(f"{scan.path}: {exc}") from exc
-    frames = frame_times(lo, hi, recipe.fps)
-    if frames.size < 2:
-        raise ConversionError(f"{scan.path}: the required streams overlap for {(hi - lo) / NS_PER_S:.3f} s only: "
-                              "no episode to convert (check the topics' stamps and the recipe's max_age)")
-    stream_index, image_index, streams_report = {}, {}, {}
-    for t in timings:
-        a = align(t, frames)
-        streams_report[t.key] = a.report()
-        (image_index if t.key.startswith(("observation.images.", "observation.depth.")) else stream_index)[t.key] = a.index
-    bag_start = min(scan.first_ns, *(int(t.stamps[0]) for t in timings if t.stamps.size))
-    report = {
-        "start_s": round((frames[0] - bag_start) / NS_PER_S, 6),
-        "end_s": round((frames[-1] - bag_start) / NS_PER_S, 6),
-        "frames": int(frames.size),
-        "first_frame_stamp_ns": int(frames[0]),
-        "streams": streams_report,
-    }
-    return EpisodePlan(window, frames, stream_index, image_index, report)
-
-
-# ------------------------------------------------------------------------------------------------ features
-def dataset_features(scan: BagScan, recipe: Recipe) -> dict[str, dict]:
-    """LeRobot feature specs for the recipe, shaped by what the bag holds."""
-    from .depth import depth_feature
-
-    feats: dict[str, dict] = {}
-    for img in scan.images:
-        if img.shape is None:
-            continue
-        if img.kind == "rgb":
-            h, w, c = img.shape
-            feats[img.key] = {"dtype": "video", "shape": (h, w, c), "names": ["height", "width", "channels"]}
-        else:
-            feats[img.key] = depth_feature(*img.shape)
-    for st in scan.streams:
-        if not st.values:
-            if st.spec.required:
-                raise ConversionError(f"{scan.path}: {st.spec.topic} has no usable message for {st.spec.key}")
-            continue
-        dim = len(st.values[0])
-        if st.spec.dtype == "category":
-            feats[st.spec.key] = {"dtype": "int64", "shape": (1,), "names": list(st.names)}
-        else:
-            feats[st.spec.key] = {"dtype": st.spec.dtype, "shape": (dim,), "names": list(st.names)}
-    return feats
-
-
-def _stream_matrix(st: _Stream, dtype: str) -> np.ndarray:
-    np_dtype = np.int64 if dtype == "category" else np.dtype(dtype)
-    return np.asarray(st.values, dtype=np.float64).astype(np_dtype)
-
-
-# ------------------------------------------------------------------------------------------------ pass 2 + write
 def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vcodec: str = DEFAULT_VCODEC,
                       progress_position: int | None = 0, quiet: bool = False) -> dict[str, Any]:
     """Convert one bag into a fresh LeRobot dataset at `root` (which must not exist). Returns its provenance."""
-    from .decoders import decode_depth_mm, decode_rgb
-    from .depth import DepthHistogram, depth_frame_value, write_depth_stats
-    from .reader import deserialize, opened_bag
-
-    t0 = time.perf_counter()
     from concurrent.futures import ThreadPoolExecutor
 
+    from .depth import write_depth_stats
+    from .episode_writer import BagToDataset
+
+    t0 = time.perf_counter()
     hasher = ThreadPoolExecutor(max_workers=1)  # hashing the bag overlaps the conversion (hashlib frees the GIL)
     digest = hasher.submit(sha256_of, bag)
-    scan = scan_bag(bag, recipe)
-    windows = episode_windows(scan, recipe)
-    plans = [plan_episode(scan, recipe, w) for w in windows]
-    features = dataset_features(scan, recipe)
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset  # heavy (torch): only once the bag is known good
-
-    matrices = {st.spec.key: _stream_matrix(st, st.spec.dtype) for st in scan.streams if st.spec.key in features}
-    nan_fill = {k: (np.full(m.shape[1], np.nan, dtype=m.dtype) if m.dtype.kind == "f" else
-                    np.full(m.shape[1], CATEGORY_UNKNOWN, dtype=m.dtype)) for k, m in matrices.items()}
-    use_videos = any(f["dtype"] == "video" for f in features.values())
-    has_depth = any(f["dtype"] == "image" for f in features.values())
-    ds = LeRobotDataset.create(repo_id, recipe.fps, features, root=root, robot_type=recipe.robot_type,
-                               use_videos=use_videos, vcodec=vcodec, streaming_encoding=use_videos,
-                               image_writer_threads=DEPTH_WRITER_THREADS if has_depth else 0)
-    images = [img for img in scan.images if img.key in features]
-    histograms = {img.key: DepthHistogram() for img in images if img.kind == "depth"}
-    total_frames = sum(p.frames_ns.size for p in plans)
-    bar = _bar(total_frames, bag.name, progress_position, quiet)
+    bar = _bar(bag.name, progress_position, quiet)
     try:
-        with opened_bag(bag, recipe.msg_definitions) as reader:
-            for plan in plans:
-                _write_episode(ds, reader, plan, images, matrices, nan_fill, recipe, bar, deserialize,
-                               decode_rgb, decode_depth_mm, depth_frame_value, histograms)
-        ds.finalize()
-        write_depth_stats(root, histograms)
+        writer = BagToDataset(bag, recipe, root, repo_id, vcodec=vcodec, progress=bar)
+        writer.run()
+        write_depth_stats(root, writer.histograms)
+        sha = digest.result()
     finally:
         bar.close()
         hasher.shutdown(wait=True)
-    elapsed = time.perf_counter() - t0
+    series = writer.series
     return {
         "bag": bag.name,
         "path": str(bag.resolve()),
-        "sha256": digest.result(),
+        "sha256": sha,
         "size_bytes": sum(p.stat().st_size for p in bag.rglob("*") if p.is_file()) if bag.is_dir() else bag.stat().st_size,
-        "topics": scan.topics_in_bag,
-        "episodes": [p.report for p in plans],
-        "skew": {**{st.spec.key: _skew_stats(st.skews_ns) for st in scan.streams},
-                 **{img.key: _skew_stats(img.skews_ns) for img in scan.images}},
-        "stamp_source": {**{st.spec.key: st.spec.stamp for st in scan.streams}, **{img.key: img.stamp for img in scan.images}},
-        "cameras": scan.intrinsics,
-        "categories": {st.spec.key: list(st.spec.categories or ()) for st in scan.streams if st.spec.dtype == "category"},
-        "missing_optional_topics": sorted(s.topic for s in recipe.streams if not s.required and s.topic not in scan.topics_in_bag),
-        "convert_seconds": round(elapsed, 3),
-        "_depth_histograms": histograms,
+        "topics": writer.topics_in_bag,
+        "episodes": writer.episodes,
+        "skew": {s.key: _skew_stats(s.skews_ns) for s in series},
+        "stamp_source": {s.key: s.stamp for s in series},
+        "cameras": writer.intrinsics,
+        "categories": {s.key: list(s.spec.categories or ()) for s in series if s.spec is not None and s.spec.dtype == "category"},
+        "missing_optional_topics": sorted(s.topic for s in recipe.streams if not s.required and s.topic not in writer.topics_in_bag),
+        "convert_seconds": round(time.perf_counter() - t0, 3),
+        "_depth_histograms": writer.histograms,
     }
-
-
-def _write_episode(ds, reader, plan: EpisodePlan, images, matrices, nan_fill, recipe: Recipe, bar, deserialize,
-                   decode_rgb, decode_depth_mm, depth_frame_value, histograms) -> None:
-    """Pass 2 for one episode: decode only the images some frame takes, in frame order, into add_frame."""
-    frames = plan.frames_ns.size
-    needed = {img.topic: plan.image_index[img.key] for img in images}
-    by_topic = {img.topic: img for img in images}
-    # per topic: message ordinal -> decoded image, kept only while a frame still needs it
-    cache: dict[str, dict[int, np.ndarray]] = {t: {} for t in needed}
-    wanted = {t: set(int(i) for i in idx if i >= 0) for t, idx in needed.items()}
-    last_needed = {t: (int(idx.max()) if idx.size else -1) for t, idx in needed.items()}
-    ordinal = {t: -1 for t in needed}
-    frame = 0
-    conns = [c for c in reader.connections if c.topic in needed]
-
-    def ready(k: int) -> bool:
-        return all(needed[t][k] < 0 or int(needed[t][k]) in cache[t] for t in needed)
-
-    def emit(k: int) -> None:
-        row: dict[str, Any] = {"task": recipe.task}
-        for t, idx in needed.items():
-            img = by_topic[t]
-            i = int(idx[k])
-            if i < 0:
-                raise ConversionError(f"{img.topic}: no image at or before frame {k}")
-            if img.kind == "rgb":
-                row[img.key] = cache[t][i]
-            else:
-                histograms[img.key].add(cache[t][i])
-                row[img.key] = depth_frame_value(cache[t][i])
-        for key, m in matrices.items():
-            i = int(plan.stream_index[key][k])
-            row[key] = m[i] if i >= 0 else nan_fill[key]
-        _wait_for_encoder(ds)
-        ds.add_frame(row)
-        bar.update(1)
-        # free images no later frame uses
-        for t, idx in needed.items():
-            nxt = int(idx[k + 1]) if k + 1 < frames else 1 << 62
-            for i in [i for i in cache[t] if i < nxt]:
-                del cache[t][i]
-
-    # no camera: nothing to decode (and rosbags reads every topic when given an empty connection list)
-    for conn, _log_ns, raw in (reader.messages(connections=conns) if conns else ()):
-        t = conn.topic
-        ordinal[t] += 1
-        n = ordinal[t]
-        if n in wanted[t]:
-            img = by_topic[t]
-            msg = deserialize(reader, conn, raw)
-            cache[t][n] = decode_rgb(msg, conn.msgtype, topic=t) if img.kind == "rgb" else decode_depth_mm(msg, conn.msgtype, topic=t)
-        while frame < frames and ready(frame):
-            emit(frame)
-            frame += 1
-        if frame >= frames and all(ordinal[x] >= last_needed[x] for x in needed):
-            break
-    while frame < frames and ready(frame):
-        emit(frame)
-        frame += 1
-    if frame < frames:
-        raise ConversionError(f"frames {frame}..{frames - 1} of an episode could not be assembled (images missing)")
-    ds.save_episode()
-
-
-def _wait_for_encoder(ds) -> None:
-    """Back-pressure on LeRobot's streaming video encoder.
-
-    LeRobot 0.4.4's StreamingVideoEncoder drops a frame (with a warning) when its queue is full, which suits a live
-    camera but would silently lose data here: a converter reading from disk is faster than the encoder, so it waits
-    until the queue has room instead."""
-    encoder = getattr(ds, "_streaming_encoder", None)
-    queues = getattr(encoder, "_frame_queues", None) or {}
-    for q in queues.values():
-        while q.full():
-            time.sleep(ENCODER_POLL_S)
 
 
 class _NoBar:
@@ -493,13 +123,12 @@ class _NoBar:
         pass
 
 
-def _bar(total: int, name: str, position: int | None, quiet: bool):
+def _bar(name: str, position: int | None, quiet: bool):
     if quiet:
         return _NoBar()
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=f"convert {name}", unit="frame", position=position, leave=position in (None, 0),
-                mininterval=0.5)
+    return tqdm(desc=f"convert {name}", unit="frame", position=position, leave=position in (None, 0), mininterval=0.5)
 
 
 # ------------------------------------------------------------------------------------------------ many bags

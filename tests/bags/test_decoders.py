@@ -724,3 +724,27 @@ def test_tf_reparenting_and_rejected_transforms(tmp_path: Path) -> None:
     tf.add(second, static=False)
     np.testing.assert_allclose(tf.lookup("world", "a"), [0, 1, 1, 0, 0, 0, 1])  # now world -> b -> a
     np.testing.assert_allclose(tf.lookup("b", "a"), [0, 0, 1, 0, 0, 0, 1])
+
+
+def test_fast_field_extractors_match_flatten(tmp_path):
+    """The converter's shortcuts for hot streams give exactly what the generic flatten gives."""
+    from oneshot_lerobot.bags.decoders import flatten
+    from oneshot_lerobot.bags.episode_writer import _FAST_FIELDS
+    from oneshot_lerobot.bags.reader import deserialize, opened_bag
+    from oneshot_lerobot.bags.writer import BagWriter
+
+    bag = tmp_path / "w.bag"
+    with BagWriter(bag, "ros1") as w:
+        w.write_wrench("/ft", log_ns=1, stamp_ns=1, frame_id="f", force=(1.5, -2, 3), torque=(0.1, 0.2, -0.3))
+    with opened_bag(bag) as r:
+        for conn, _, raw in r.messages():
+            msg = deserialize(r, conn, raw)
+            fast = _FAST_FIELDS[(conn.msgtype, "wrench")](msg)
+            assert np.array_equal(fast, flatten(msg, "wrench")[0])
+    pose_bag = SHARED_FIXTURES / "bags" / "human_pose_demo_ros1.bag"
+    with opened_bag(pose_bag) as r:
+        for i, (conn, _, raw) in enumerate(r.messages()):
+            msg = deserialize(r, conn, raw)
+            assert np.array_equal(_FAST_FIELDS[(conn.msgtype, "")](msg), flatten(msg, "")[0])
+            if i > 20:
+                break
