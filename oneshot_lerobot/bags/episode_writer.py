@@ -26,6 +26,7 @@ MIN_DELIVERY_BOUND_NS = NS_PER_S // 2  # header-stamped samples are assumed to a
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 TF_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")  # pose of child in parent, quaternion x y z w
 CATEGORY_UNKNOWN = -1
+EXTRINSICS_PARENTS = ("world", "map", "odom", "base_link", "base")  # frames a camera's extrinsics are given in
 IMAGE_KEY_PREFIXES = ("observation.images.", "observation.depth.")
 
 
@@ -110,7 +111,8 @@ class BagToDataset:
             self._build_series(present)
             wanted = {s.topic for s in self.series} | {c.info for c in recipe.cameras if c.info} | (
                 {recipe.episodes.marker_topic} if recipe.episodes.marker_topic else set())
-            if any(s.spec is not None and s.spec.tf is not None for s in self.series):
+            if recipe.cameras or any(s.spec is not None and s.spec.tf is not None for s in self.series):
+                # static transforms: chains for tf lookups, and the cameras' calibrated extrinsics
                 wanted |= {t for t, m in self.topics_in_bag.items() if m == TF_TYPE and t.endswith("tf_static")}
             wanted &= present
             check_types(reader, wanted)
@@ -153,12 +155,23 @@ class BagToDataset:
             for s in self.series:
                 s.ended = True
             self._emit_ready(reader, deserialize, final=True)
+            self._camera_extrinsics(tf)
             if self._window is not None and self._episode_frames:
                 self._finish_episode()
         if not self.episodes:
             raise ConversionError(f"{self.bag}: no frame where every required stream has data: nothing to convert")
         if self.ds is not None:
             self.ds.finalize()
+
+    def _camera_extrinsics(self, tf) -> None:
+        """Each camera's pose (optical frame from its CameraInfo) in the first root frame found in /tf_static."""
+        for cam, info in self.intrinsics.items():
+            frame = (info.get("frame_id") or "").lstrip("/")
+            for parent in EXTRINSICS_PARENTS:
+                pose = tf.lookup(parent, frame) if frame and parent in tf.frames else None
+                if pose is not None:
+                    info["extrinsics"] = {"parent": parent, "child": frame, "pose_xyz_qxyzw": [float(v) for v in pose]}
+                    break
 
     # ------------------------------------------------------------------------------------------ samples
     def _build_series(self, present: set[str]) -> None:
