@@ -114,6 +114,18 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_learn(args: argparse.Namespace) -> int:
+    import os
+
+    from .learn import learn
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    result = learn(Path(args.dataset), Path(args.out), episode=args.episode, objects=args.objects, poses=args.poses,
+                   overwrite=args.overwrite)
+    print("\n".join(result.lines()))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
     from .twin.recorder import record_demonstration
@@ -199,6 +211,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_convert)
 
+    p = sub.add_parser("learn", help="one demonstration -> the skill sequence (PIKs, segments, decision tree)",
+                       description="Infer the paper's skill sequence from one demonstration episode of a dataset: "
+                                   "RGB-D perception of the tool and objects, contact features, physical interaction "
+                                   "keypoints, segments, decision-tree skill classes. Writes a policy folder with the "
+                                   "sequence (JSON), tracked poses, the classifier and a timeline plot.")
+    p.add_argument("--dataset", required=True, help="a LeRobot dataset folder (from `oneshot convert`)")
+    p.add_argument("--episode", type=int, default=0, help="which episode is the demonstration (default 0)")
+    p.add_argument("--out", required=True, help="policy folder to create, e.g. policies/local/scoop")
+    p.add_argument("--objects", default=None, help="object database YAML (default datasets/objects/twin_cell.yaml)")
+    p.add_argument("--poses", choices=("perception", "ground_truth"), default="perception",
+                   help="where poses come from: RGB-D perception (default) or the twin's ground truth (to compare)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing policy folder")
+    p.set_defaults(func=cmd_learn)
+
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "
                                    "LeRobot dataset with the shipped Kinect recipe, and report what each holds.")
@@ -225,7 +251,10 @@ def _known_errors() -> tuple[type[BaseException], ...]:
                           ("oneshot_lerobot.bags.reader", ("BagReadError",)),
                           ("oneshot_lerobot.bags.decoders", ("DecodeError",)),
                           ("oneshot_lerobot.bags.align", ("AlignmentError",)),
-                          ("oneshot_lerobot.bags.convert", ("ConversionError",))):
+                          ("oneshot_lerobot.bags.episode_writer", ("ConversionError",)),
+                          ("oneshot_lerobot.learn", ("LearnError",)),
+                          ("oneshot_lerobot.pik.infer", ("NoContactError",)),
+                          ("oneshot_lerobot.perception.errors", ("PerceptionError", "ObjectDatabaseError"))):
         if module in mods:
             errors.extend(getattr(mods[module], n) for n in names)
     return tuple(errors)

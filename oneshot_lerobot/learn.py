@@ -1,0 +1,244 @@
+"""`oneshot learn`: one demonstration episode of a LeRobot dataset -> a policy folder with the skill sequence.
+
+Stages: poses of the tool and the objects (RGB-D perception, or the dataset's ground truth for comparison) ->
+contact features -> PIKs -> segments -> skill classes -> the sequence Pi, written with the tracked poses, the
+trained classifier and a timeline plot. The folder is written to a temporary sibling and renamed at the end, so a
+failure leaves no policy folder behind.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+
+SKILL_SEQUENCE_FILE = "skill_sequence.json"
+TRACKED_POSES_FILE = "tracked_poses.npz"
+CLASSIFIER_FILE = "skill_classifier.joblib"
+CLASSIFIER_TEXT = "skill_classifier.txt"
+REPORT_FILE = "learn_report.json"
+TIMELINE_FILE = "timeline.png"
+OBJECTS_COPY = "objects.yaml"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OBJECTS = REPO_ROOT / "datasets" / "objects" / "twin_cell.yaml"
+POSE_SOURCES = ("perception", "ground_truth")
+GT_KEYS = {"tool": "ground_truth.scoop_pose", "source": "ground_truth.source_pose", "target": "ground_truth.target_pose"}
+
+
+class LearnError(ValueError):
+    """Bad input to `learn` (not a dataset, no depth or intrinsics, objects that do not match): one line."""
+
+
+@dataclass
+class EpisodeData:
+    root: Path
+    episode: int
+    fps: float
+    table: Any  # pandas DataFrame of the episode's non-video columns
+    conversion: dict
+    features: dict
+
+
+def load_episode(root: Path, episode: int) -> EpisodeData:
+    """An episode's columns straight from the dataset's parquet files (no video decoding), with its metadata."""
+    import pandas as pd
+
+    root = Path(root)
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
+        raise LearnError(f"{root} is not a LeRobot dataset (no meta/info.json): pass the folder `oneshot convert` wrote")
+    info = json.loads(info_path.read_text())
+    if not str(info.get("codebase_version", "")).startswith("v3"):
+        raise LearnError(f"{root}: dataset version {info.get('codebase_version')} is not LeRobot v3.x: reconvert it")
+    files = sorted((root / "data").glob("*/*.parquet"))
+    if not files:
+        raise LearnError(f"{root}: no data files under data/: the dataset is incomplete")
+    total = int(info.get("total_episodes", 0))
+    if not 0 <= episode < total:
+        raise LearnError(f"{root}: episode {episode} does not exist (the dataset has {total}: 0..{total - 1})")
+    columns = [k for k, v in info["features"].items() if v["dtype"] not in ("video", "image")]
+    frames = [pd.read_parquet(f, columns=columns, filters=[("episode_index", "==", episode)]) for f in files]
+    table = pd.concat(frames).sort_values("frame_index").reset_index(drop=True)
+    conv_path = root / "meta" / "conversion.json"
+    conversion = json.loads(conv_path.read_text()) if conv_path.is_file() else {}
+    return EpisodeData(root, episode, float(info["fps"]), table, conversion, info["features"])
+
+
+def ground_truth_poses(ep: EpisodeData) -> dict[str, np.ndarray]:
+    missing = [k for k in GT_KEYS.values() if k not in ep.table.columns]
+    if missing:
+        raise LearnError(f"{ep.root}: no ground-truth column {missing[0]} (only twin recordings carry ground truth)")
+    return {name: np.stack(ep.table[key].to_numpy()).astype(float) for name, key in GT_KEYS.items()}
+
+
+def ground_truth_phases(ep: EpisodeData) -> list[str] | None:
+    if "ground_truth.phase" not in ep.table.columns:
+        return None
+    vocab = ep.conversion.get("categories", {}).get("ground_truth.phase")
+    if not vocab:
+        return None
+    return [vocab[int(v)] if 0 <= int(v) < len(vocab) else "?" for v in ep.table["ground_truth.phase"]]
+
+
+@dataclass
+class LearnResult:
+    out: Path
+    skills: list[str]
+    truth: list[str] | None
+    report: dict
+
+    def lines(self) -> list[str]:
+        out = [f"policy folder: {self.out}", "skill sequence (inferred):    " + " -> ".join(self.skills)]
+        if self.truth is not None:
+            out.append("skill sequence (ground truth): " + " -> ".join(self.truth)
+                       + ("   [match]" if self.truth == self.skills else "   [DIFFERENT]"))
+        r = self.report
+        out.append(f"segments: " + ", ".join(f"{s['skill']} {s['t_start_s']:.2f}-{s['t_end_s']:.2f} s" for s in r["segments"]))
+        if "boundary_error_frames" in r:
+            out.append(f"against ground truth: boundary error median {r['boundary_error_frames']['median']:.1f} frames, "
+                       f"frame F1 {r['frame_f1']:.3f}")
+        out.append(f"classifier: decision tree, cross-validated accuracy {r['classifier']['cv_accuracy']:.3f} on "
+                   f"{r['classifier']['n_examples']} a priori examples")
+        out.append(f"timeline plot: {self.out / TIMELINE_FILE}")
+        return out
+
+
+def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = None, poses: str = "perception",
+          overwrite: bool = False, progress: bool = True) -> LearnResult:
+    from .pik.classifier import SkillClassifier
+    from .pik.infer import PHASE_TO_SKILL, boundary_errors, frame_f1, infer_skills
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"policy folder exists: {out} (pass --overwrite to replace it)")
+    if poses not in POSE_SOURCES:
+        raise LearnError(f"poses={poses!r}: choose one of {', '.join(POSE_SOURCES)}")
+    ep = load_episode(Path(dataset), episode)
+    objects_path = Path(objects) if objects else DEFAULT_OBJECTS
+    from .perception.objects import load_objects
+
+    db = load_objects(objects_path)
+    geometry = _container_geometry(db)
+    tracked = None
+    if poses == "perception":
+        tracked = _track(ep, db)
+        tool, containers = _tracked_poses(tracked, db, geometry)
+    else:
+        _tool_id(db)
+        gt = ground_truth_poses(ep)
+        unknown = [k for k in geometry if k not in gt]
+        if unknown:
+            raise LearnError(f"{objects_path}: container {unknown[0]} has no ground-truth column in {ep.root}")
+        tool, containers = gt["tool"], {k: gt[k] for k in geometry}
+    classifier = SkillClassifier.train()
+    inference = infer_skills(tool, containers, geometry, ep.fps, classifier)
+    phases = ground_truth_phases(ep)
+    truth = None
+    report: dict[str, Any] = {
+        "tool": f"oneshot-lerobot {__version__}",
+        "dataset": str(Path(dataset).resolve()),
+        "episode_index": episode,
+        "poses": poses,
+        "fps": ep.fps,
+        "frames": inference.features.n,
+        "objects": str(objects_path),
+        "keypoints": [k.__dict__ for k in inference.keypoints],
+        "segments": [{"skill": s.skill, "t_start_s": round(s.segment.start / ep.fps, 3),
+                      "t_end_s": round(s.segment.end / ep.fps, 3), **s.segment.as_dict()}
+                     for s in inference.steps if s.segment is not None],
+        "classifier": {"type": "sklearn DecisionTreeClassifier", "cv_accuracy": classifier.cv_accuracy,
+                       "cv_std": classifier.cv_std, "n_examples": classifier.n_examples},
+        "warnings": inference.warnings,
+    }
+    if phases is not None:
+        truth_frames = [PHASE_TO_SKILL.get(p, p) for p in phases]
+        bounds = [i for i in range(1, len(truth_frames)) if truth_frames[i] != truth_frames[i - 1]]
+        truth = [truth_frames[0]] + [truth_frames[i] for i in bounds]
+        errors = boundary_errors([s.start for s in inference.segments[1:]], bounds)
+        report["ground_truth_sequence"] = truth
+        report["boundary_error_frames"] = {"median": float(np.median(errors)) if errors else 0.0, "each": errors}
+        report["frame_f1"] = frame_f1(inference.frame_labels(), truth_frames)
+    if tracked is not None:
+        report["tracking"] = tracked.summary() if hasattr(tracked, "summary") else {}
+    sequence = {
+        "format": "oneshot-lerobot skill sequence v1",
+        "task": ep.conversion.get("task"),
+        "fps": ep.fps,
+        "episode_index": episode,
+        "pose_source": poses,
+        "skills": [s.to_json(episode, ep.fps) for s in inference.steps],
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        (staging / SKILL_SEQUENCE_FILE).write_text(json.dumps(sequence, indent=1))
+        np.savez_compressed(staging / TRACKED_POSES_FILE, tool=tool, **{f"object_{k}": v for k, v in containers.items()},
+                            psi=inference.features.psi, phi=inference.features.phi, fps=ep.fps)
+        classifier.save(staging / CLASSIFIER_FILE)
+        (staging / CLASSIFIER_TEXT).write_text(classifier.describe())
+        shutil.copy(objects_path, staging / OBJECTS_COPY)
+        if tracked is not None and hasattr(tracked, "save"):
+            tracked.save(staging / "tracking")
+        report["seconds"] = round(time.perf_counter() - t0, 2)
+        (staging / REPORT_FILE).write_text(json.dumps(report, indent=1, default=_json_default))
+        from .pik.timeline import plot_timeline
+
+        plot_timeline(staging / TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
+                      if phases else None)
+        if out.exists():
+            shutil.rmtree(out)
+        staging.rename(out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return LearnResult(out, inference.skills, truth, report)
+
+
+def _container_geometry(db) -> dict:
+    """Containers of the object database, as contact detection needs them."""
+    from .pik.features import ContainerGeometry
+
+    out = {}
+    for o in db:
+        if o.object_class == "container":
+            d = o.dimensions
+            out[o.id] = ContainerGeometry(o.id, (d["inner_length"], d["inner_width"], d["inner_height"]))
+    if not out:
+        raise LearnError(f"{db.source}: the object database has no container: nothing to interact with")
+    return out
+
+
+def _tool_id(db) -> str:
+    tools = [o.id for o in db if o.object_class == "tool"]
+    if len(tools) != 1:
+        raise LearnError(f"{db.source}: the object database needs exactly one tool (the object in hand), has {tools}")
+    return tools[0]
+
+
+def _track(ep: EpisodeData, db):
+    from .perception.tracker import track_episode
+
+    return track_episode(ep.root, db, ep.episode)
+
+
+def _tracked_poses(tracked, db, geometry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    tool = _tool_id(db)
+    return tracked.poses[tool], {name: tracked.poses[name] for name in geometry}
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
