@@ -133,7 +133,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    steps = 3
+    steps = 4
     print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
@@ -153,8 +153,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     converted = convert_bags([bag], _recipe_with_defs(str(TWIN_RECIPE), None), dataset, overwrite=args.overwrite,
                              quiet=args.quiet)
     print("\n".join(converted.lines()))
-    print(f"\ndone: bag {bag.resolve()}\n      dataset {dataset.resolve()} "
-          f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))")
+
+    from .learn import learn
+
+    policy = out_dir / "policy"
+    print(f"\n[4/{steps}] learning the skill sequence from the demonstration's pixels -> {policy}")
+    learned = learn(dataset, policy, overwrite=args.overwrite)
+    print("\n".join(learned.lines()))
+    print(f"\ndone: bag     {bag.resolve()}\n      dataset {dataset.resolve()} "
+          f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}")
     return 0
 
 
@@ -227,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "
-                                   "LeRobot dataset with the shipped Kinect recipe, and report what each holds.")
+                                   "LeRobot dataset with the shipped Kinect recipe, learn the skill sequence from its "
+                                   "pixels, and report what each holds.")
     p.add_argument("--out", default="out/demo", help="folder for everything the run makes (default out/demo)")
     p.add_argument("--format", choices=BAG_FORMATS, default="ros1", help="bag storage (default ros1)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs of an earlier run")

@@ -290,7 +290,7 @@ def _parse_marker(raw: Any, key: str, fail, n_ids: int) -> Marker:
     if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
         raise fail(f"{key}.quaternion_xyzw", f"not a unit quaternion (norm {norm:.4f}): give [x, y, z, w]")
     return Marker(marker_id=int(mid), size=float(size), position=tuple(float(v) for v in pos),
-                  quaternion_xyzw=tuple(float(v) / norm for v in quat))
+                  quaternion_xyzw=tuple(float(v) for v in quat))  # as written: used normalized
 
 
 def _no_unknown(d: dict, allowed, key: str, fail, what: str = "key") -> None:
