@@ -3,15 +3,16 @@
 Records N human demonstrations in the twin (seeds first..first+N-1, full 640x480 Kinect camera, the seed's ball count
 and container placement), converts each with `datasets/recipes/twin_kinect.yaml`, tracks it with
 `perception.track_episode` and `datasets/objects/twin_cell.yaml`, and compares with `ground_truth.*` (which only this
-benchmark reads). Recordings, datasets and tracks are cached under benchmarks/results/perception/ (git-ignored), so a
-re-run only tracks again (pass --retrack=no to reuse tracks too, --fresh to re-record).
+benchmark reads). Datasets and tracks are cached under benchmarks/results/perception/ (git-ignored; ~70 MB a
+demonstration: each bag, ~400 MB of raw RGB-D, is deleted once converted unless --keep-bags), so a re-run only tracks
+again (--retrack=no reuses the tracks too, --fresh re-records).
 
 Printed per object: position RMSE (mm) and orientation RMSE (deg) over every frame whose status is seen or
 interpolated, beside the goals (<= 10 mm, <= 5 deg); the same for seen and interpolated frames alone and for held
 frames; the fraction of frames per status; whether the confidence is honest (RMSE of frames with confidence >= 0.5
 against those below); and tracking speed (frames/s, decoding included, one process).
 
-Run:  .venv/bin/python benchmarks/perception_accuracy.py [--demos 20] [--workers 2] [--first-seed 0]
+Run:  .venv/bin/python benchmarks/perception_accuracy.py [--demos 20] [--workers 2] [--first-seed 0] [--balls N]
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ def demo_dir(seed: int, balls: int | None) -> Path:
 
 
 def record_and_convert(job: tuple[int, int | None, bool]) -> tuple[int, float]:
-    """Record seed's demo (if not cached) and convert it; returns (seed, seconds spent)."""
-    seed, balls, quiet = job
+    """Record seed's demo (if not cached) and convert it; returns (seed, seconds spent). The bag (~400 MB of raw
+    640x480 RGB-D) is deleted once converted unless `keep_bag`: the dataset (~70 MB) is what the benchmark reads."""
+    seed, balls, keep_bag = job
     from oneshot_lerobot.bags.convert import convert_bags
     from oneshot_lerobot.bags.recipe import load_recipe
     from oneshot_lerobot.twin.config import TwinConfig
@@ -60,10 +62,12 @@ def record_and_convert(job: tuple[int, int | None, bool]) -> tuple[int, float]:
         if ds.exists():
             shutil.rmtree(ds)
         convert_bags([bag], load_recipe(RECIPE), ds, quiet=True)
+    if not keep_bag and bag.exists():
+        shutil.rmtree(bag) if bag.is_dir() else bag.unlink()
     return seed, time.perf_counter() - t0
 
 
-def ensure_demos(seeds: list[int], balls: int | None, workers: int) -> None:
+def ensure_demos(seeds: list[int], balls: int | None, workers: int, keep_bags: bool = False) -> None:
     todo = [s for s in seeds if not (demo_dir(s, balls) / "dataset" / "meta" / "info.json").is_file()]
     if not todo:
         return
@@ -74,11 +78,11 @@ def ensure_demos(seeds: list[int], balls: int | None, workers: int) -> None:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
-            for seed, secs in pool.map(record_and_convert, [(s, balls, True) for s in todo]):
+            for seed, secs in pool.map(record_and_convert, [(s, balls, keep_bags) for s in todo]):
                 print(f"  seed {seed}: recorded + converted in {secs:.0f} s", flush=True)
     else:
         for s in todo:
-            seed, secs = record_and_convert((s, balls, True))
+            seed, secs = record_and_convert((s, balls, keep_bags))
             print(f"  seed {seed}: recorded + converted in {secs:.0f} s", flush=True)
     print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
 
@@ -88,8 +92,10 @@ def ground_truth(dataset: Path):
     import pyarrow.parquet as pq
 
     files = sorted((dataset / "data").glob("chunk-*/file-*.parquet"))
-    table = pq.read_table(files[0], columns=list(GT_KEYS.values()) + ["frame_index"])
-    return {oid: np.asarray(table.column(key).to_pylist(), dtype=float) for oid, key in GT_KEYS.items()}
+    table = pq.read_table(files[0], columns=list(GT_KEYS.values()) + ["ground_truth.phase"])
+    out = {oid: np.asarray(table.column(key).to_pylist(), dtype=float) for oid, key in GT_KEYS.items()}
+    out["phase"] = np.asarray(table.column("ground_truth.phase").to_pylist(), dtype=int).reshape(-1)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -105,15 +111,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--balls", type=int, default=None, help="ball count (default: each seed's own, 270-330)")
     ap.add_argument("--retrack", choices=("yes", "no"), default="yes", help="track again even if tracks are cached")
     ap.add_argument("--fresh", action="store_true", help="delete the cached recordings of these seeds first")
+    ap.add_argument("--keep-bags", action="store_true", help="keep the recorded bags (~400 MB each) after conversion")
     args = ap.parse_args(argv)
 
     seeds = list(range(args.first_seed, args.first_seed + args.demos))
     if args.fresh:
         for s in seeds:
             shutil.rmtree(demo_dir(s, args.balls), ignore_errors=True)
-    ensure_demos(seeds, args.balls, args.workers)
+    ensure_demos(seeds, args.balls, args.workers, args.keep_bags)
     db = load_objects(OBJECTS)
     errs: dict[str, dict[str, list]] = {o: {"pos": [], "rot": [], "status": [], "conf": []} for o in GT_KEYS}
+    phases: list[np.ndarray] = []
     frames = 0
     track_seconds = 0.0
     per_demo = []
@@ -128,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         frames += te.n_frames
         track_seconds += te.seconds
         gt = ground_truth(d / "dataset")
+        phases.append(gt["phase"])
         row = {"seed": s, "frames": te.n_frames, "fps": te.frames_per_second}
         for oid in GT_KEYS:
             tr = te[oid]
@@ -181,6 +190,15 @@ def main(argv: list[str] | None = None) -> int:
         a, b = sm["confidence_ge_0.5"], sm["confidence_lt_0.5"]
         print(f"  {LABELS[oid]:10s} {a['pos_rmse_mm']:6.2f}/{a['rot_rmse_deg']:.2f} ({a['frames']}) | "
               f"{b['pos_rmse_mm']:6.2f}/{b['rot_rmse_deg']:.2f} ({b['frames']})")
+    phase = np.concatenate(phases)
+    names = _phase_names(demo_dir(seeds[0], args.balls) / "dataset")
+    print()
+    print("frames without a detection (held + interpolated + lost) by ground-truth phase:")
+    for oid, e in errs.items():
+        status = np.concatenate(e["status"])
+        parts = [f"{names[p] if p < len(names) else p} {np.mean(status[phase == p] != 'seen'):.0%}"
+                 for p in np.unique(phase)]
+        print(f"  {LABELS[oid]:10s} " + ", ".join(parts))
     fps = frames / track_seconds if track_seconds > 0 else float("nan")
     print()
     print(f"tracking speed: {fps:.0f} frames/s ({frames} frames in {track_seconds:.1f} s, one process, video decode + "
@@ -193,6 +211,11 @@ def main(argv: list[str] | None = None) -> int:
                                                                "orientation_deg": GOAL_ORIENTATION_DEG}}, indent=1))
     print(f"(summary: {out.relative_to(REPO)})")
     return 0 if ok_all else 1
+
+
+def _phase_names(dataset: Path) -> list[str]:
+    cats = json.loads((dataset / "meta" / "conversion.json").read_text()).get("categories", {})
+    return list(cats.get("ground_truth.phase", []))
 
 
 def _rmse(v) -> float:

@@ -71,7 +71,7 @@ def evaluate(root: Path) -> dict:
     tracked = track_episode(root, db, 0)
     track_s = time.perf_counter() - t0
     sources = {
-        "perception": (tracked.poses[_tool_id(db)], {k: tracked.poses[k] for k in geometry}),
+        "perception": (tracked[_tool_id(db)].poses, {k: tracked[k].poses for k in geometry}),
         "ground truth": (gt["tool"], {k: gt[k] for k in geometry}),
     }
     out = {"frames": len(truth_frames), "track_s": track_s}

@@ -231,7 +231,7 @@ def _track(ep: EpisodeData, db):
 
 def _tracked_poses(tracked, db, geometry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     tool = _tool_id(db)
-    return tracked.poses[tool], {name: tracked.poses[name] for name in geometry}
+    return tracked[tool].poses, {name: tracked[name].poses for name in geometry}
 
 
 def _json_default(o):

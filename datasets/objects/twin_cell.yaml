@@ -1,6 +1,6 @@
 # Object database of the MuJoCo twin's scooping cell, generated from the default TwinConfig by
 # oneshot_lerobot.perception.objects.twin_object_database (a test checks that it still matches): do not edit by hand;
-# regenerate with `python -m oneshot_lerobot.perception.objects datasets/objects/twin_cell.yaml`.
+# regenerate with `python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`.
 # Marker sizes are the printed black squares as the texture draws them (OpenCV's marker image is 69 of 96 texels of the
 # plate), positions the centre of the printed face (the plate's top surface).
 version: 1
@@ -17,6 +17,10 @@ objects:
     size: 0.0301875
     position: [-0.086458438, 0.00021875, 0.061644656]
     quaternion_xyzw: [0.0, 0.223106362, 0.0, 0.974794107]
+  - id: 3
+    size: 0.0322
+    position: [-0.0395, -0.031766667, 0.017166667]
+    quaternion_xyzw: [0.0, -0.707106781, 0.0, 0.707106781]
   states: [empty, filled]
 - id: source
   class: container

@@ -10,11 +10,12 @@ Importing this package is cheap: OpenCV, PyAV and pyarrow load where used.
 
 from .camera import CameraModel
 from .errors import ObjectDatabaseError, PerceptionError
+from .estimator import MarkerPoseEstimator, ObjectObservation
 from .objects import ObjectDatabase, ObjectSpec, Marker, load_objects, parse_objects, twin_object_database, twin_objects
 from .tracker import MAX_GAP, MAX_HOLD, STATUSES, ObjectTrack, TrackedEpisode, apply_track_rules, track_episode
 
 __all__ = [
-    "CameraModel", "ObjectDatabaseError", "PerceptionError", "ObjectDatabase", "ObjectSpec", "Marker", "load_objects",
+    "CameraModel", "MarkerPoseEstimator", "ObjectObservation", "ObjectDatabaseError", "PerceptionError", "ObjectDatabase", "ObjectSpec", "Marker", "load_objects",
     "parse_objects", "twin_object_database", "twin_objects", "MAX_GAP", "MAX_HOLD", "STATUSES", "ObjectTrack",
     "TrackedEpisode", "apply_track_rules", "track_episode",
 ]

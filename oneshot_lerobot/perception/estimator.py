@@ -1,14 +1,16 @@
 """The pose of each object in one RGB-D frame, from its ArUco markers.
 
 Per marker:
-1. detection with `cv2.aruco.ArucoDetector` (the database's dictionary) and sub-pixel corner refinement;
+1. detection with `cv2.aruco.ArucoDetector` (the database's dictionary) and sub-pixel corner refinement (see
+   `make_detector`); the detector's measured inward edge bias (EDGE_BIAS_PX) is undone by moving each edge out;
 2. `cv2.solvePnPGeneric` with SOLVEPNP_IPPE_SQUARE on the four corners: both solutions of the planar ambiguity;
 3. depth refinement: the depth pixels inside the (slightly shrunk) marker quad are back-projected and a plane is
-   fitted to them (least squares, one round of outlier rejection). The marker's corners are then the intersections
+   fitted to them (least squares, two rounds of outlier rejection). The marker's corners are then the intersections
    of their pixel rays with that plane, and the marker pose is the rigid fit (Kabsch) of the known square onto those
    four points: its normal and distance come from depth (what small-marker PnP gets worst), its in-plane rotation and
-   bearing from the corners. The IPPE solution closest to the depth normal is kept for the diagnostics; without
-   usable depth (too few valid pixels, a poor plane) the lower-error IPPE solution is the pose, at lower confidence;
+   bearing from the corners, and the IPPE ambiguity does not arise (the depth normal picks the side); the IPPE
+   solution nearer the depth normal gives the `range_gap_mm` diagnostic. Without usable depth (too few valid
+   pixels, a poor plane) the IPPE solution with the lower reprojection error is the pose, at lower confidence;
 4. object pose = marker pose composed with the inverse of the marker's pose in the object frame (database), then
    camera -> world with the camera's extrinsics.
 
@@ -43,11 +45,11 @@ PNP_ONLY_FACTOR = 0.35
 # confidence factors, each 1 where the estimate is as good as it gets on the twin and falling where errors grow
 SIZE_FULL_PX, SIZE_SCALE_PX = 5.0, 8.0  # c_size = 1 - exp(-((side - 5) / 8)^2): 0.32 at 10 px, 0.63 at 13, 0.95 at 19
 VIEW_FULL_DEG, VIEW_ZERO_DEG = 55.0, 80.0  # c_view falls linearly from 1 to 0 between these viewing angles
-REPROJ_FREE_PX, REPROJ_SCALE_PX = 0.8, 1.0  # c_reproj = exp(-(max(err - 0.8, 0) / 1.0)^2)
+REPROJ_FREE_PX, REPROJ_SCALE_PX = 0.5, 1.0  # c_reproj = exp(-(max(err - 0.5, 0) / 1.0)^2)
 PLANE_RMS_SCALE_MM = 2.0  # c_plane = exp(-(rms / 2 mm)^2)
-EDGE_BIAS_PX = 0.35  # the detector puts each edge this far inside the printed square (measured on the twin)
-SCALE_TOLERANCE = 0.08  # c_scale = exp(-((s - s0) / 0.08)^2), s = size of the depth-placed quad / the marker's size,
-# s0 = 1 - 2 EDGE_BIAS_PX / side: what the edge bias alone gives
+EDGE_BIAS_PX = 0.35  # the detector puts each edge this far inside the printed square (measured on the twin's
+# renders: the quads came out 2-4 % small, 0.35 px per edge at every size); corners are moved back out by it
+SCALE_TOLERANCE = 0.08  # c_scale = exp(-((s - 1) / 0.08)^2), s = size of the depth-placed quad / the marker's size
 
 
 @dataclass(frozen=True)
@@ -76,12 +78,13 @@ class ObjectObservation:
 
 
 def make_detector(dictionary: str, corner_refinement: str = CORNER_REFINEMENT):
-    """An ArUco detector with the settings measured best on the twin's 640x480 renders (tests/perception and
-    benchmarks/perception_accuracy.py). Corner refinement CONTOUR (sub-pixel corners as intersections of lines fitted
-    to each edge's contour) gave 1.1 mm / 0.6 deg scoop error where SUBPIX (cv2.cornerSubPix on the corner) gave
+    """An ArUco detector with the settings measured best on the twin's 640x480 renders (per-frame scoop TCP error on
+    one 20-ball demonstration, seed 0). Corner refinement CONTOUR (sub-pixel corners as intersections of lines fitted
+    to each edge's contour) gave 1.1 mm / 0.6 deg RMSE where SUBPIX (cv2.cornerSubPix at the corner) gave
     3.5 mm / 2.0 deg and no refinement 1.6 mm / 0.8 deg: on markers whose sides are 13-25 px, the corner's own
-    neighbourhood holds too few pixels and the edges hold many. Sampling bits at 10 px per cell with a 0.3 margin
-    reads markers seen up to ~70 deg off their normal (172 -> 188 of 252 scoop frames on one demonstration)."""
+    neighbourhood holds too few pixels and the edges hold many (APRILTAG: 1.2 mm / 0.5 deg, fewer detections).
+    Sampling bits at 10 px per cell with a 0.3 margin reads markers seen up to ~70 deg off their normal
+    (172 -> 188 of 252 scoop frames on that demonstration)."""
     import cv2
 
     params = cv2.aruco.DetectorParameters()
@@ -138,7 +141,7 @@ class MarkerPoseEstimator:
 
         cam = self.camera
         model = marker.corners()
-        corners = det.corners
+        corners = outset_corners(det.corners, EDGE_BIAS_PX)
         ok, rvecs, tvecs, errs = cv2.solvePnPGeneric(model, corners, cam.K, cam.dist_coeffs,
                                                      flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not ok or len(rvecs) == 0:
@@ -177,8 +180,7 @@ class MarkerPoseEstimator:
         if plane is not None:
             _, _, rms_mm, n_pts, coverage = plane
             c *= math.exp(-(rms_mm / PLANE_RMS_SCALE_MM) ** 2) * min(1.0, coverage / 0.5)
-            expected = 1.0 - 2.0 * EDGE_BIAS_PX / float(sides.mean())
-            c *= math.exp(-((scale - expected) / SCALE_TOLERANCE) ** 2)
+            c *= math.exp(-((scale - 1.0) / SCALE_TOLERANCE) ** 2)
         else:
             rms_mm, n_pts = math.nan, 0
             c *= PNP_ONLY_FACTOR
@@ -189,6 +191,29 @@ class MarkerPoseEstimator:
                                  view_angle_deg=view, reprojection_px=reproj, depth_used=plane is not None,
                                  depth_points=int(n_pts), plane_rms_mm=float(rms_mm), range_gap_mm=float(range_gap),
                                  depth_scale=float(scale))
+
+
+def outset_corners(corners: np.ndarray, distance_px: float) -> np.ndarray:
+    """The quad (4, 2) with each edge moved `distance_px` outwards (its corners where the moved edges meet)."""
+    if distance_px == 0:
+        return corners
+    c = np.asarray(corners, dtype=float)
+    centre = c.mean(axis=0)
+    out = np.empty_like(c)
+    for k in range(4):
+        normals = []
+        for a, b in ((c[k - 1], c[k]), (c[k], c[(k + 1) % 4])):  # the two edges meeting at corner k
+            d = (b - a) / np.linalg.norm(b - a)
+            n = np.array([d[1], -d[0]])
+            if n @ (a - centre) < 0:
+                n = -n
+            normals.append(n)
+        A = np.array(normals)
+        if abs(np.linalg.det(A)) < 1e-6:
+            out[k] = c[k]
+        else:
+            out[k] = c[k] + np.linalg.solve(A, [distance_px, distance_px])
+    return out
 
 
 def _fit_plane(cam: CameraModel, depth_mm: np.ndarray, corners: np.ndarray):

@@ -21,7 +21,6 @@ from .errors import PerceptionError
 
 RGB_PREFIX = "observation.images."
 DEPTH_PREFIX = "observation.depth."
-FRAME_TOLERANCE_S = 1e-4  # as LeRobot's default tolerance for video timestamps
 
 
 @dataclass(frozen=True)

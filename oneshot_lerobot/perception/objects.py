@@ -4,8 +4,8 @@ database of objects": class, shape, mass, markers, possible states).
 One YAML file lists the objects; every key is checked (an unknown key or a wrong type is an `ObjectDatabaseError`
 that names the file and the key). The twin's cell ships as `datasets/objects/twin_cell.yaml`, generated from a
 `TwinConfig` by `twin_object_database` (regenerate it with
-`python -m oneshot_lerobot.perception.objects datasets/objects/twin_cell.yaml`). Users add their own objects in the
-same format:
+`python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`). Users add their own objects
+in the same format:
 
     version: 1
     aruco_dictionary: DICT_4X4_50
@@ -33,7 +33,6 @@ its inner floor.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -344,7 +343,7 @@ def save_objects(content: ObjectDatabase | dict, path: str | Path, header: str =
 # ------------------------------------------------------------------------------------------------ the twin
 TWIN_HEADER = """Object database of the MuJoCo twin's scooping cell, generated from the default TwinConfig by
 oneshot_lerobot.perception.objects.twin_object_database (a test checks that it still matches): do not edit by hand;
-regenerate with `python -m oneshot_lerobot.perception.objects datasets/objects/twin_cell.yaml`.
+regenerate with `python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`.
 Marker sizes are the printed black squares as the texture draws them (OpenCV's marker image is 69 of 96 texels of the
 plate), positions the centre of the printed face (the plate's top surface)."""
 
@@ -402,7 +401,7 @@ def twin_object_database(cfg=None) -> dict[str, Any]:
                        "handle_rise_rad": r(sc.handle_rise)},
         "mass": r(sc.mass),
         "frame": SCOOP_FRAME,
-        "markers": [marker_entry(by_object["scoop"], tcp)],
+        "markers": [marker_entry(p, tcp) for p in index.markers if p.object_name == "scoop"],
         "states": ["empty", "filled"],
     }]
     for name, box in (("source", cfg.source), ("target", cfg.target)):
@@ -425,21 +424,3 @@ def twin_object_database(cfg=None) -> dict[str, Any]:
 def twin_objects(cfg=None) -> ObjectDatabase:
     """`twin_object_database(cfg)`, validated, as an `ObjectDatabase`."""
     return parse_objects(twin_object_database(cfg), source="twin_object_database")
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Write the default twin's object database to the given path."""
-    import os
-
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m oneshot_lerobot.perception.objects OUT.yaml", file=sys.stderr)
-        return 2
-    out = save_objects(twin_object_database(), args[0], TWIN_HEADER)
-    print(f"wrote {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -12,7 +12,8 @@ the consistency check):
   on either side (weighted local-quadratic fit in time of the position and of the rotation, in the tangent space at
   frame i; weights = confidence x tricube kernel), gated: where the fit leaves residuals above what corner noise
   explains (SMOOTH_GATE_MM, SMOOTH_GATE_DEG: the object moves faster or less regularly than the window can follow),
-  the frame keeps its own estimate. So a static container is averaged and a swung scoop is never dragged towards
+  or where fewer than 2 detections lie on either side within the window (a one-sided fit would extrapolate), the
+  frame keeps its own estimate. So a static container is averaged and a swung scoop is never dragged towards
   its neighbours. Confidence: the estimator's.
 - "interpolated": no detection at i, but detections at a < i < b with b - a - 1 <= MAX_GAP (the gap is at most MAX_GAP
   frames long): position linear and rotation slerp between the (smoothed) poses at a and b. Confidence:
@@ -178,13 +179,15 @@ def current_rules() -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------------ tracking
 def track_episode(dataset_root: str | Path, objects: ObjectDatabase | str | Path, episode: int = 0, *,
                   repo_id: str = "local/x", camera: str | None = None, use_depth: bool = True,
-                  smooth: bool = True, required: tuple[str, ...] | list[str] | None = None) -> TrackedEpisode:
+                  smooth: bool = True, required: tuple[str, ...] | list[str] | None = None,
+                  max_gap: int = MAX_GAP, max_hold: int = MAX_HOLD) -> TrackedEpisode:
     """Track the database's objects through `episode` of the dataset at `dataset_root`.
 
-    `repo_id` names the dataset in messages only (the root is read directly, as LeRobot lays it out). Raises
-    `PerceptionError` for a dataset without RGB or depth, a camera without intrinsics or extrinsics, or a database
-    none of whose markers appears in the episode (or, with `required`, one of those objects never seen); an object
-    that is never seen otherwise gets an all-"lost" track."""
+    `max_gap` / `max_hold` override the rules' MAX_GAP / MAX_HOLD (frames); `smooth=False` keeps every detection's
+    own estimate; `use_depth=False` runs PnP alone (lower confidence). `repo_id` names the dataset in messages only
+    (the root is read directly, as LeRobot lays it out). Raises `PerceptionError` for a dataset without RGB or depth,
+    a camera without intrinsics or extrinsics, or a database none of whose markers appears in the episode (or, with
+    `required`, one of those objects never seen); an object that is never seen otherwise gets an all-"lost" track."""
     from .estimator import MarkerPoseEstimator
     from .frames import episode_source, iter_rgbd
 
@@ -219,7 +222,8 @@ def track_episode(dataset_root: str | Path, objects: ObjectDatabase | str | Path
             mids[oid][i] = obs.marker_id
     tracks = {}
     for o in db:
-        poses, c, status = apply_track_rules(raw[o.id], conf[o.id], smooth=smooth, repeated=repeated)
+        poses, c, status = apply_track_rules(raw[o.id], conf[o.id], smooth=smooth, repeated=repeated,
+                                             max_gap=max_gap, max_hold=max_hold)
         keep = status == "seen"
         tracks[o.id] = ObjectTrack(o.id, poses, c, status, np.where(keep[:, None], raw[o.id], np.nan),
                                    np.where(keep, conf[o.id], 0.0), np.where(keep, mids[o.id], -1))
@@ -230,12 +234,16 @@ def track_episode(dataset_root: str | Path, objects: ObjectDatabase | str | Path
         wanted = ", ".join(f"{o.id} (marker{'s' if len(o.markers) != 1 else ''} "
                            f"{', '.join(str(m.marker_id) for m in o.markers) or 'none'})" for o in missing)
         got = ", ".join(map(str, sorted(seen_ids))) or "none"
-        which = "no object of the database" if len(never) == len(db) else "required objects never"
-        raise PerceptionError(f"{repo_id} ({root}) episode {episode}: {which} seen: {wanted}; marker ids seen in the "
+        source = f" {db.source}" if db.source else ""
+        which = f"no object of the database{source} was seen" if len(never) == len(db) else \
+            f"required objects of the database{source} never seen"
+        raise PerceptionError(f"{repo_id} ({root}) episode {episode}: {which}: {wanted}; marker ids seen in the "
                               f"episode ({db.aruco_dictionary}): {got}")
+    rules = current_rules()
+    rules.update(max_gap=max_gap, max_hold=max_hold, smooth=smooth, use_depth=use_depth)
     return TrackedEpisode(fps=src.fps, n_frames=n, tracks=tracks, camera=cam, repeated=repeated,
-                          dataset_root=str(root), episode=episode,
-                          objects_source=db.source, seconds=seconds)
+                          dataset_root=str(root), episode=episode, objects_source=db.source, seconds=seconds,
+                          rules=rules)
 
 
 # ------------------------------------------------------------------------------------------------ rules
@@ -374,9 +382,9 @@ def _smoothed(raw: np.ndarray, quats: np.ndarray, w: np.ndarray, i: int, h: int)
         return own
     lo, hi = max(0, i - h), min(len(raw), i + h + 1)
     js = np.array([j for j in range(lo, hi) if w[j] > 0 or j == i])
-    if len(js) < 3:
-        return own
     t = (js - i).astype(float)
+    if np.sum(t < 0) < 2 or np.sum(t > 0) < 2:  # not centred: a one-sided fit would extrapolate
+        return own
     kernel = (1.0 - (np.abs(t) / (h + 1)) ** 3) ** 3
     ww = np.maximum(w[js], 1e-3) * kernel
     out = own.copy()

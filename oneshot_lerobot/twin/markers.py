@@ -18,6 +18,7 @@ QUIET_ZONE_FRACTION = 0.2  # white border on each side, as a fraction of the bla
 SCOOP_MARKER_ID = 0
 SOURCE_MARKER_ID = 1
 TARGET_MARKER_ID = 2
+SCOOP_BACK_MARKER_ID = 3  # on a flag behind the bowl: faces the camera while the scoop pours
 
 
 @dataclass(frozen=True)

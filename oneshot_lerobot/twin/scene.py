@@ -17,9 +17,11 @@ from scipy.spatial.transform import Rotation
 
 from .config import ContainerConfig, ScoopConfig, TwinConfig
 from .markers import (
+    SCOOP_BACK_MARKER_ID,
     SCOOP_MARKER_ID,
     SOURCE_MARKER_ID,
     TARGET_MARKER_ID,
+    QUIET_ZONE_FRACTION,
     MarkerPlacement,
     marker_texture_rgb,
 )
@@ -28,6 +30,8 @@ TABLE_THICKNESS = 0.03  # m
 MARKER_PLATE_THICKNESS = 0.001  # m, half-thickness of a printed marker plate
 CONTAINER_MARKER_SIZE = 0.045  # m, black square side
 SCOOP_MARKER_SIZE = 0.03  # m
+SCOOP_BACK_MARKER_SIZE = 0.032  # m, on the flag behind the bowl
+SCOOP_BACK_MARKER_OFFSET = 0.032  # m to the camera side of the handle, which would otherwise cross the marker
 HANDLE_RADIUS = 0.007  # m
 SCOOP_MARKER_ALONG_HANDLE = 0.55  # fraction of the handle from the grip to the bowl
 BALL_CONTACT_SOLREF = (0.005, 1.0)  # s, damping ratio: stiff enough that 4 g balls do not sink into walls
@@ -140,7 +144,7 @@ def _build(cfg: TwinConfig):
         else:
             scoop_parent = add_baxter_right_arm(spec, world, cfg.robot_base, material="arm_mat")
         scoop_pos, scoop_quat = [0.0, 0.0, 0.0], _scoop_in_hand_quat(cfg.scoop)
-    markers.append(_add_scoop(spec, scoop_parent, scoop_pos, scoop_quat, cfg, geometry))
+    markers.extend(_add_scoop(spec, scoop_parent, scoop_pos, scoop_quat, cfg, geometry))
     _add_balls(spec, cfg)
     _add_camera(spec, cfg)
     spec.add_sensor(name="wrist_force", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE,
@@ -258,7 +262,7 @@ def _add_materials(spec, cfg: TwinConfig) -> None:
         spec.add_material(name=f"{name}_mat", rgba=list(rgba), specular=0.2, shininess=0.3)
     if not cfg.markers:
         return
-    for marker_id in (SCOOP_MARKER_ID, SOURCE_MARKER_ID, TARGET_MARKER_ID):
+    for marker_id in (SCOOP_MARKER_ID, SCOOP_BACK_MARKER_ID, SOURCE_MARKER_ID, TARGET_MARKER_ID):
         rgb = marker_texture_rgb(marker_id)
         tex = spec.add_texture(name=f"aruco_{marker_id}", type=mujoco.mjtTexture.mjTEXTURE_2D,
                                width=rgb.shape[1], height=rgb.shape[0], nchannel=3)
@@ -345,7 +349,7 @@ def _scoop_in_hand_quat(cfg: ScoopConfig) -> list[float]:
     return [w, x, y, z]
 
 
-def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> MarkerPlacement:
+def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> list[MarkerPlacement]:
     import mujoco
 
     sc = cfg.scoop
@@ -382,7 +386,19 @@ def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> 
         quat_wxyz=(math.cos(r / 2), 0.0, math.sin(r / 2), 0.0),
     )
     _add_marker_plate(body, placement, cfg, tab_rgba=COLORS["scoop"])
-    return placement
+    # a second marker on a flag behind the bowl, facing back (-x): the handle's marker turns away from the camera
+    # when the scoop pitches nose-down to pour, and this one turns towards it
+    plate = SCOOP_BACK_MARKER_SIZE * (1.0 + 2.0 * QUIET_ZONE_FRACTION)
+    back = MarkerPlacement(
+        marker_id=SCOOP_BACK_MARKER_ID,
+        object_name="scoop",
+        size=SCOOP_BACK_MARKER_SIZE,
+        position=(float(geo.tcp[0] - sc.bowl_length / 2 - sc.wall - MARKER_PLATE_THICKNESS), -SCOOP_BACK_MARKER_OFFSET,
+                  float(geo.tcp[2] - sc.wall + plate / 2)),
+        quat_wxyz=(math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0),
+    )
+    _add_marker_plate(body, back, cfg, tab_rgba=COLORS["scoop"])
+    return [placement, back]
 
 
 def _add_balls(spec, cfg: TwinConfig) -> None:

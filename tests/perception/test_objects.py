@@ -29,7 +29,7 @@ def test_shipped_file_is_what_the_default_twin_generates(twin_content):
     shipped = yaml.safe_load(TWIN_OBJECTS.read_text())
     assert shipped == twin_content, (
         "datasets/objects/twin_cell.yaml is stale: regenerate it with "
-        "`python -m oneshot_lerobot.perception.objects datasets/objects/twin_cell.yaml`")
+        "`python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`")
 
 
 def test_twin_database_content(twin_content):
@@ -51,7 +51,6 @@ def test_marker_poses_match_the_rendered_plates(twin_content):
     """Each database marker, put on its object's pose in the compiled twin, sits on its plate's top face centre."""
     import mujoco
 
-    from oneshot_lerobot.perception.poses import matrix_from_pose
     from oneshot_lerobot.twin.config import TwinConfig
     from oneshot_lerobot.twin.scene import MARKER_PLATE_THICKNESS, build_model
 

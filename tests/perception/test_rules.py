@@ -49,7 +49,8 @@ def test_gap_of_max_gap_frames_is_interpolated():
     assert rotation_angle_deg(poses[list(gap), 3:], truth[list(gap), 3:]).max() < 1e-6
     # confidence falls towards the middle of the gap and stays below the detections'
     mid = 20 + MAX_GAP // 2
-    assert 0 < c[mid] < c[20] < 0.9 and c[mid] <= c[20 + MAX_GAP - 1] + 1e-12 or c[mid] < c[20]
+    assert 0 < c[mid] < c[20] < 0.9 and c[mid] < c[20 + MAX_GAP - 1] < 0.9
+    assert c[20] == pytest.approx(0.9 * (1 - 1 / (MAX_GAP + 1)))  # straight uniform motion: no path penalty
 
 
 def test_longer_gap_is_held_then_lost():
@@ -146,11 +147,14 @@ def test_smoothing_averages_noise_on_a_still_object_and_keeps_a_swung_one():
     swung = still.copy()
     swung[:, 0] = 0.1 + 0.0004 * t**2
     np.testing.assert_allclose(apply_track_rules(swung, conf)[0][:, :3], swung[:, :3], atol=1e-9)
-    # irregular timing (repeats and skips): the gate keeps each frame's own estimate
-    jerky = swung.copy()
-    jerky[1::3, 0] = jerky[0:-1:3, 0][: len(jerky[1::3])]
+    # irregular timing (every third image repeated, the next one skipped, as in the twin's converted demos) of a
+    # scoop reaching 0.5 m/s: the gate keeps each frame's own estimate rather than a fit through the stutter
+    smooth_path = 0.1 + 0.0001 * t**2
+    content = t - (t % 3 != 0)  # frame i shows the camera image of time i or i - 1
+    jerky = still.copy()
+    jerky[:, 0] = smooth_path[content]
     out = apply_track_rules(jerky, conf)[0]
-    assert np.abs(out[:, 0] - jerky[:, 0]).max() < 0.002
+    assert np.abs(out[:, 0] - jerky[:, 0]).max() < 0.0015
 
 
 @pytest.mark.parametrize("max_gap, max_hold", [(0, 0), (3, 1)])
