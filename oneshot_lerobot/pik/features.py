@@ -10,7 +10,9 @@ Per frame, from the tool's pose and the objects' poses (world frame, [x y z qx q
 - X: the tool's pose relative to each container; Y: the tool's absolute velocity.
 - u(dX), u(dY) of eq. 1: unit steps of the change in distance to the reference object and of the vertical velocity.
 - tilt: the tool's pitch (rad, nose-down positive), from which the tool's state (filled / empty) follows.
-Frames where a pose is missing (NaN) get features from the nearest valid frame before them (zero-order hold).
+Frames where the tool's pose is missing (NaN: perception lost it) are bridged for the kinematic signals by linear
+interpolation of position and slerp of orientation between the valid frames around them (held at the ends); the
+`valid` mask keeps which frames were seen, and segment summaries count only those. Object poses are held.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ class FrameFeatures:
     speed: np.ndarray  # (N,) combined speed, m/s (linear + ANGULAR_LEVER * angular)
     tilt: np.ndarray  # (N,) nose-down pitch of the tool, rad
     u_dy: np.ndarray  # (N,) 1 where the tool moves up
+    valid: np.ndarray  # (N,) the tool's pose was measured (not bridged) on this frame
 
     @property
     def n(self) -> int:
@@ -71,6 +74,25 @@ def _fill_invalid(poses: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bridge_invalid(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(poses with NaN rows bridged by interpolation between valid rows, valid mask)."""
+    from scipy.spatial.transform import Slerp
+
+    valid = np.isfinite(poses).all(axis=1)
+    if valid.all():
+        return poses.copy(), valid
+    if valid.sum() < 2:
+        return _fill_invalid(poses), valid
+    idx = np.flatnonzero(valid)
+    t = np.arange(len(poses))
+    tc = np.clip(t, idx[0], idx[-1])
+    out = np.empty_like(poses)
+    for c in range(3):
+        out[:, c] = np.interp(tc, idx, poses[idx, c])
+    out[:, 3:] = Slerp(idx, Rotation.from_quat(poses[idx, 3:]))(tc).as_quat()
+    return out, valid
+
+
 def _smooth(x: np.ndarray, window: int) -> np.ndarray:
     if window <= 1:
         return x
@@ -89,7 +111,7 @@ def tool_tilt(quat_xyzw: np.ndarray) -> np.ndarray:
 def compute_features(tool: np.ndarray, containers: dict[str, np.ndarray], geometry: dict[str, ContainerGeometry],
                      fps: float) -> FrameFeatures:
     """Features for every frame. `tool` (N,7) is the TCP pose; `containers` maps names to (N,7) poses."""
-    tool = _fill_invalid(np.asarray(tool, dtype=float))
+    tool, valid = _bridge_invalid(np.asarray(tool, dtype=float))
     names = tuple(containers)
     n = len(tool)
     tcp = tool[:, :3]
@@ -129,5 +151,5 @@ def compute_features(tool: np.ndarray, containers: dict[str, np.ndarray], geomet
     return FrameFeatures(
         fps=fps, container_names=names, phi=phi, psi=psi, contact_object=contact, over=over, nearest=nearest,
         distance=dist, relative=rel, velocity=vel, angular_speed=ang, speed=speed, tilt=tool_tilt(tool[:, 3:]),
-        u_dy=(vel[:, 2] > 0).astype(np.int64),
+        u_dy=(vel[:, 2] > 0).astype(np.int64), valid=valid,
     )

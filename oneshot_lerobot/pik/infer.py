@@ -90,8 +90,9 @@ def infer_skills(tool: np.ndarray, containers: dict[str, np.ndarray], geometry: 
         raise NoContactError("the tool never enters a container in this demonstration: no physical interaction to "
                              "segment (is the object database right, and was the tool tracked?)")
     keypoints, filled = find_keypoints(f)
-    tool_filled = tool.copy()
-    tool_pos = _hold(tool)[:, :3]
+    from .features import _bridge_invalid
+
+    tool_pos = _bridge_invalid(np.asarray(tool, dtype=float))[0][:, :3]
     cpos = {k: _hold(v) for k, v in containers.items()}
     segments = segment(f, keypoints, filled, tool_pos, cpos)
     predicted: list[str] = []
@@ -120,7 +121,6 @@ def infer_skills(tool: np.ndarray, containers: dict[str, np.ndarray], geometry: 
             nxt = next((s for s in segments if current is None or s.start >= current.end), None)
             ref = nxt.reference if nxt is not None else (current.reference if current else "")
             steps.append(SkillStep(skill, True, None, ref, {}, np.zeros((0, 7))))
-    del tool_filled
     warnings = []
     if len(segments) < 2:
         warnings.append("only one segment found: the demonstration may be partial")

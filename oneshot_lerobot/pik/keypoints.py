@@ -137,7 +137,8 @@ def segment(f: FrameFeatures, keypoints: list[Keypoint], filled: np.ndarray, too
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         if b <= a:
             continue
-        psi = int(round(f.psi[a:b].mean()))
+        seen = f.valid[a:b]
+        psi = int(round(f.psi[a:b][seen].mean() if seen.any() else f.psi[a:b].mean()))
         if psi:
             touched = f.contact_object[a:b]
             ref = names[int(np.bincount(touched[touched >= 0]).argmax())]
