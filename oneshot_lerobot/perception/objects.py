@@ -390,7 +390,6 @@ def twin_object_database(cfg=None) -> dict[str, Any]:
         return {"id": int(placement.marker_id), "size": r(size), "position": [r(v) for v in face - frame_origin],
                 "quaternion_xyzw": [r(v) for v in q]}
 
-    by_object = {p.object_name: p for p in index.markers}
     sc = cfg.scoop
     objects: list[dict[str, Any]] = [{
         "id": "scoop",
@@ -413,7 +412,7 @@ def twin_object_database(cfg=None) -> dict[str, Any]:
             "dimensions": {"inner_length": r(lx), "inner_width": r(ly), "inner_height": r(lz), "wall": r(box.wall)},
             "mass": r(box.mass),
             "frame": CONTAINER_FRAME,
-            "markers": [marker_entry(by_object[name], np.zeros(3))],
+            "markers": [marker_entry(p, np.zeros(3)) for p in index.markers if p.object_name == name],
             "states": ["empty", "filled"],
         })
     from ..twin.markers import ARUCO_DICTIONARY

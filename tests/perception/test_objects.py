@@ -40,7 +40,9 @@ def test_twin_database_content(twin_content):
     assert (scoop.object_class, scoop.shape, source.object_class, source.shape) == ("tool", "scoop", "container", "open_box")
     assert scoop.mass == pytest.approx(0.18) and source.mass == pytest.approx(0.4)
     assert set(scoop.states) == {"empty", "filled"} and set(source.states) == {"empty", "filled"}
-    assert {m.marker_id: o.id for m, o in ((o.markers[0], o) for o in db)} == {0: "scoop", 1: "source", 2: "target"}
+    assert {mid: o.id for mid, (o, _) in db.marker_table().items()} == {0: "scoop", 3: "scoop", 1: "source",
+                                                                          2: "target"}
+    assert [m.marker_id for m in scoop.markers] == [0, 3]  # the handle's, and the flag's behind the bowl
     # printed squares: 69 of the 96 texels of a plate 1.4x the nominal size
     assert scoop.markers[0].size == pytest.approx(0.03 * 1.4 * 69 / 96)
     assert source.markers[0].size == pytest.approx(0.045 * 1.4 * 69 / 96)
@@ -70,8 +72,7 @@ def test_marker_poses_match_the_rendered_plates(twin_content):
         T[:3, :3], T[:3, 3] = R, p
         return T
 
-    for obj in db:
-        m = obj.markers[0]
+    for obj, m in ((o, m) for o in db for m in o.markers):
         T = object_pose(obj.id) @ m.object_from_marker()
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"marker_{m.marker_id}")
         plate_R = data.geom_xmat[gid].reshape(3, 3)

@@ -43,10 +43,12 @@ def test_accuracy_and_status(demo_dataset, demo_tracks):
         pos_seen = np.linalg.norm(tr.poses[seen, :3] - gt[oid][seen, :3], axis=1) * 1000
         assert np.sqrt(np.mean(pos_seen**2)) < 4.0, oid
         assert pos_seen.max() < 15.0, oid
-    # the containers stand in plain view; the scoop's marker turns edge-on while it digs and pours
+    # the containers stand in plain view (the forearm covers the source's marker during the pour); the handle's
+    # marker turns edge-on while the scoop digs, and the flag's marker behind the bowl takes over while it pours
     assert te["target"].fraction("seen") > 0.95 and te["source"].fraction("seen") > 0.85
-    assert 0.5 < te["scoop"].fraction("seen") < 0.98
-    assert te["scoop"].fraction("lost") > 0  # the pour hides it longer than the rules bridge
+    assert 0.7 < te["scoop"].fraction("seen") < 0.98
+    used = te["scoop"].marker_ids
+    assert np.sum(used == 0) > 100 and np.sum(used == 3) > 10
     # the twin's converted demos repeat every third frame: found from the identical depth images
     assert 0.25 < te.repeated.mean() < 0.4
     assert te.frames_per_second > 5
@@ -102,7 +104,7 @@ def test_markers_never_seen(demo_dataset):
         track_episode(demo_dataset, db, repo_id="local/demo")
     message = str(info.value)
     assert "local/demo" in message and "no object of the database ladle.yaml was seen: ladle (marker 7)" in message
-    assert "marker ids seen in the episode (DICT_4X4_50): 0, 1, 2" in message and "\n" not in message
+    assert message.endswith("marker ids seen in the episode (DICT_4X4_50): 0, 1, 2, 3") and "\n" not in message
 
 
 def test_required_object_never_seen(demo_dataset):
@@ -113,7 +115,7 @@ def test_required_object_never_seen(demo_dataset):
                                                       "quaternion_xyzw": [0, 0, 0, 1]}], "states": ["empty"]})
     db = parse_objects(twin)
     with pytest.raises(PerceptionError, match=r"required objects of the database .* never seen: bowl \(marker 9\)"
-                                              r".*seen in the episode .*: 0, 1, 2"):
+                                              r".*seen in the episode .*: 0, 1, 2, 3$"):
         track_episode(demo_dataset, db.select(["target", "bowl"]), required=["bowl"])
 
 
