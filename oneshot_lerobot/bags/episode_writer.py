@@ -101,6 +101,35 @@ class BagToDataset:
 
     # ------------------------------------------------------------------------------------------ the pass
     def run(self) -> None:
+        """Convert the bag; on any failure (Ctrl-C included) stop LeRobot's encoder and image-writer threads first,
+        so nothing keeps writing into the folder the caller is about to remove."""
+        try:
+            self._run()
+        except BaseException:
+            self._abort()
+            raise
+
+    def _abort(self) -> None:
+        ds = self.ds
+        if ds is None:
+            return
+        encoder = getattr(ds, "_streaming_encoder", None)
+        if encoder is not None:
+            try:
+                encoder.cancel_episode()
+            except Exception:  # noqa: BLE001 - best effort while already failing
+                pass
+            try:
+                encoder.close()
+            except Exception:  # noqa: BLE001
+                pass
+        if getattr(ds, "image_writer", None) is not None:
+            try:
+                ds.stop_image_writer()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def _run(self) -> None:
         from .decoders import TfBuffer, decode_camera_info, decode_string, flatten, header_stamp_ns, joint_values
         from .reader import check_types, deserialize, opened_bag
 

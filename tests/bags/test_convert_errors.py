@@ -30,7 +30,8 @@ streams:
 
 
 def _bag(path: Path, *, frames: int = 30, encoding: str = "rgb8", backwards_at: int | None = None, ft: bool = True):
-    img = np.zeros((8, 10, 3), np.uint8) if encoding in ("rgb8", "bgr8") else np.zeros((8, 10), np.uint16)
+    # 64x48: SVT-AV1 (the default codec) crashes on frames much smaller than its 64-pixel superblocks
+    img = np.zeros((48, 64, 3), np.uint8) if encoding in ("rgb8", "bgr8") else np.zeros((48, 64), np.uint16)
     with BagWriter(path, "ros1") as w:
         for k in range(frames):
             stamp = k * S // 30 + S

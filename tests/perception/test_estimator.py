@@ -12,13 +12,15 @@ from oneshot_lerobot.perception.objects import twin_objects
 from oneshot_lerobot.perception.poses import matrix_from_pose, rotation_angle_deg
 from tests.perception.conftest import full_camera_config
 
-# hand qpos: TCP x y z (m), yaw pitch roll (rad): carrying, tilted, turned, nose-down, and out of the picture
+# hand qpos: TCP x y z (m), yaw pitch roll (rad): carrying, tilted, turned, nose-down, turned 90 deg, pouring (the
+# handle's marker 0 turns away, the flag's marker 3 behind the bowl faces the camera), and out of the picture
 HAND_POSES = [
     (-0.05, 0.00, 0.20, 0.0, 0.0, 0.0),
     (0.00, 0.05, 0.18, 0.6, -0.2, 0.0),
     (0.05, -0.05, 0.20, -0.8, 0.3, 0.2),
     (0.02, 0.10, 0.15, 0.0, 0.45, 0.0),
     (0.00, -0.02, 0.22, 1.57, 0.0, 0.0),
+    (0.00, 0.00, 0.20, 0.0, 1.0, 0.0),
 ]
 OUT_OF_VIEW = (-0.9, 0.0, 0.2, 0.0, 0.0, 0.0)
 
@@ -114,7 +116,7 @@ def test_texture_convention(rendered):
     frames, camera, db = rendered
     est = MarkerPoseEstimator(db, camera)
     table = db.marker_table()
-    checked = 0
+    checked, count = set(), 0
     for hand, rgb, _, truth in frames[:-1]:
         for det in est.detect(rgb):
             obj, marker = table[det.marker_id]
@@ -126,8 +128,9 @@ def test_texture_convention(rendered):
             # any other corner order (a rotated or mirrored print) would be off by about a side length
             for shift in (1, 2, 3):
                 assert np.linalg.norm(np.roll(det.corners, shift, axis=0) - expected, axis=1).max() > 5.0
-            checked += 1
-    assert checked >= 3 * len(HAND_POSES)
+            checked.add(det.marker_id)
+            count += 1
+    assert count >= 3 * len(HAND_POSES) and checked == set(table)
 
 
 def test_unknown_markers_are_ignored(rendered):
