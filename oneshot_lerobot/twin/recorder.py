@@ -153,13 +153,16 @@ def record_demonstration(out: Path, fmt: str = "ros1", *, seed: int = 0, n_balls
         joint_names = ["right_s0", "right_s1", "right_e0", "right_e1", "right_w0", "right_w1", "right_w2"]
         for step in range(n_steps + 1):
             t = step * dt
-            if t + 1e-9 >= next_tf:
+            # a sample due at time T is taken on the physics step whose interval [t, t + dt) contains T, i.e. at or
+            # before T: a camera frame is then never later than its nominal time, so a dataset grid at the same rate
+            # takes every frame once (a sample 1 ms late would be held over and the next one skipped)
+            if next_tf < t + dt - 1e-12:
                 tfs = [Transform(ns(t), WORLD_FRAME, name, tuple(p[:3]), _xyzw(p[3:]))
                        for name, p in _ground_truth_frames(sim).items()]
                 writer.write_tf(TOPIC_TF, log_ns=ns(t), transforms=tfs)
                 count(TOPIC_TF, "tf2_msgs/msg/TFMessage")
                 next_tf += tf_period
-            if t + 1e-9 >= next_frame:
+            if next_frame < t + dt - 1e-12:
                 rgb, depth = sim.render_rgbd()
                 log_t = t + cam.latency + rng.uniform(-CAMERA_LATENCY_JITTER, CAMERA_LATENCY_JITTER)
                 for topic, info_topic, frame, image, encoding in (

@@ -109,7 +109,10 @@ def test_twin_bag_converts_losslessly(tmp_path, twin_bags, fmt):
     assert prov["bags"][0]["sha256"] == sha256_of(bag)
     assert prov["recipe"]["cameras"]["kinect"]["rgb"]["topic"] == "/camera/rgb/image_raw"
     assert prov["cameras"]["kinect"]["K"][0][0] == pytest.approx(small_config().camera.fx)
-    assert ep["streams"]["observation.images.kinect"]["frames_missing"] == 0
+    cam = ep["streams"]["observation.images.kinect"]
+    assert cam["frames_missing"] == 0
+    # a 30 Hz camera onto a 30 fps grid: every frame takes a new image, none is held over or skipped
+    assert cam["frames_held"] == 0 and cam["samples_dropped"] == 0
     assert prov["bags"][0]["skew"]["observation.images.kinect"]["median_ms"] == pytest.approx(35, abs=6)
     assert prov["categories"]["ground_truth.phase"][:2] == ["idle", "approach"]
     phases = {int(ds[k]["ground_truth.phase"]) for k in range(0, n, 10)}
