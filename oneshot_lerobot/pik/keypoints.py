@@ -137,8 +137,11 @@ def segment(f: FrameFeatures, keypoints: list[Keypoint], filled: np.ndarray, too
     for i, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
         if b <= a:
             continue
-        seen = f.valid[a:b]
-        psi = int(round(f.psi[a:b][seen].mean() if seen.any() else f.psi[a:b].mean()))
+        # the segment's contact condition is the one its PIK establishes: boundaries sit at the pause *before* each
+        # interaction change, so that is the condition at the segment's end (its last frame the tool was seen on)
+        seen = np.flatnonzero(f.valid[a:b])
+        last = a + (int(seen[-1]) if seen.size else b - 1 - a)
+        psi = int(f.psi[last])
         if psi:
             touched = f.contact_object[a:b]
             ref = names[int(np.bincount(touched[touched >= 0]).argmax())]
