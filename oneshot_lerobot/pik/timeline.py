@@ -23,11 +23,15 @@ def _thumbnails(ep, frames: list[int]) -> list[np.ndarray | None]:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset("local/timeline", root=ep.root, episodes=[ep.episode], video_backend="pyav")
+    import warnings
+
     out = []
-    for k in frames:
-        img = ds[k][key]
-        out.append((img.permute(1, 2, 0).numpy() * 255).astype(np.uint8))
+    with warnings.catch_warnings():  # torchvision's notice that its video API is deprecated, once per decode
+        warnings.simplefilter("ignore", UserWarning)
+        ds = LeRobotDataset("local/timeline", root=ep.root, episodes=[ep.episode], video_backend="pyav")
+        for k in frames:
+            img = ds[k][key]
+            out.append((img.permute(1, 2, 0).numpy() * 255).astype(np.uint8))
     return out
 
 
