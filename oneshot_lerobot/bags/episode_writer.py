@@ -390,6 +390,9 @@ class BagToDataset:
         for s in self.series:
             if s.kind == "rgb":
                 h, w, c = s.shape
+                if self.vcodec == "libsvtav1" and min(h, w) < SVTAV1_MIN_SIDE:
+                    raise ConversionError(f"{s.topic}: images are {w}x{h}; the AV1 encoder (libsvtav1) needs at least "
+                                          f"{SVTAV1_MIN_SIDE} px a side: pass --vcodec h264")
                 self.features[s.key] = {"dtype": "video", "shape": (h, w, c), "names": ["height", "width", "channels"]}
             elif s.kind == "depth":
                 self.features[s.key] = depth_feature(*s.shape)
@@ -406,6 +409,7 @@ class BagToDataset:
 
 
 DEPTH_WRITER_THREADS = 2  # 16-bit PNG encoding of depth runs beside the main loop
+SVTAV1_MIN_SIDE = 32  # px: SVT-AV1 crashes (SIGFPE) on tiny frames (seen at 10x8; 64x48 encodes)
 ENCODER_POLL_S = 0.002  # s between checks of a full video encoder queue
 
 

@@ -30,7 +30,7 @@ streams:
 
 
 def _bag(path: Path, *, frames: int = 30, encoding: str = "rgb8", backwards_at: int | None = None, ft: bool = True):
-    # 64x48: SVT-AV1 (the default codec) crashes on frames much smaller than its 64-pixel superblocks
+    # 64x48: SVT-AV1 (the default codec) refuses tiny frames (see test_images_too_small_for_av1)
     img = np.zeros((48, 64, 3), np.uint8) if encoding in ("rgb8", "bgr8") else np.zeros((48, 64), np.uint16)
     with BagWriter(path, "ros1") as w:
         for k in range(frames):
@@ -129,6 +129,18 @@ def test_output_exists_is_kept(tmp_path):
     proc, out = _convert(tmp_path, bag)
     assert proc.returncode == 2 and "--overwrite" in proc.stderr.strip().splitlines()[-1]
     assert (out / "mine.txt").read_text() == "keep"
+
+
+def test_images_too_small_for_av1(tmp_path):
+    bag = tmp_path / "tiny.bag"
+    img = np.zeros((8, 10, 3), np.uint8)
+    with BagWriter(bag, "ros1") as w:
+        for k in range(10):
+            t = S + k * S // 30
+            w.write_image("/cam/image", log_ns=t, stamp_ns=t, frame_id="cam", image=img, encoding="rgb8")
+            w.write_wrench("/ft", log_ns=t, stamp_ns=t, frame_id="ft", force=(0, 0, k), torque=(0, 0, 0))
+    proc, out = _convert(tmp_path, bag)
+    _assert_refused(proc, out, "needs at least 32 px a side: pass --vcodec h264")
 
 
 def test_wrong_flag(tmp_path):
