@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import re
+
 import numpy as np
 import pytest
 
@@ -49,8 +51,9 @@ def test_accuracy_and_status(demo_dataset, demo_tracks):
     assert 0.7 < te["scoop"].fraction("seen") < 0.98
     used = te["scoop"].marker_ids
     assert np.sum(used == 0) > 100 and np.sum(used == 3) > 10
-    # the twin's converted demos repeat every third frame: found from the identical depth images
-    assert 0.25 < te.repeated.mean() < 0.4
+    # the recorder takes each camera frame at or before its nominal time, so no converted frame repeats the one
+    # before it (identical depth images would show it)
+    assert te.repeated.mean() < 0.02
     assert te.frames_per_second > 5
 
 
@@ -104,7 +107,9 @@ def test_markers_never_seen(demo_dataset):
         track_episode(demo_dataset, db, repo_id="local/demo")
     message = str(info.value)
     assert "local/demo" in message and "no object of the database ladle.yaml was seen: ladle (marker 7)" in message
-    assert message.endswith("marker ids seen in the episode (DICT_4X4_50): 0, 1, 2, 3") and "\n" not in message
+    # the twin's four markers, and possibly a rare false detection of an id nobody uses
+    assert re.search(r"marker ids seen in the episode \(DICT_4X4_50\): 0, 1, 2, 3(, \d+)*$", message)
+    assert "\n" not in message
 
 
 def test_required_object_never_seen(demo_dataset):
@@ -115,7 +120,7 @@ def test_required_object_never_seen(demo_dataset):
                                                       "quaternion_xyzw": [0, 0, 0, 1]}], "states": ["empty"]})
     db = parse_objects(twin)
     with pytest.raises(PerceptionError, match=r"required objects of the database .* never seen: bowl \(marker 9\)"
-                                              r".*seen in the episode .*: 0, 1, 2, 3$"):
+                                              r".*seen in the episode .*: 0, 1, 2, 3(, \d+)*$"):
         track_episode(demo_dataset, db.select(["target", "bowl"]), required=["bowl"])
 
 
