@@ -40,7 +40,7 @@ def twin_frames():
         z = np.load(cache)
         return z["rgb"], z["depth"]
     from oneshot_lerobot.twin.demonstrator import make_demo_plan
-    from oneshot_lerobot.twin.recorder import demo_config
+    from oneshot_lerobot.twin.recorder import demo_config, human_hold
     from oneshot_lerobot.twin.sim import TwinSim
 
     import mujoco
@@ -49,17 +49,7 @@ def twin_frames():
     sim = TwinSim(cfg)
     plan = make_demo_plan(cfg, 0)
     ix = sim.index
-
-    def target(t):
-        p, yaw, pitch = plan.pose_params_at(t)
-        return np.array([*p, yaw, pitch, 0.0])
-
-    def hold(initial=False):
-        sim.data.ctrl[ix.hand_actuators] = target(0.0)
-        if initial:
-            sim.data.qpos[ix.hand_qpos] = target(0.0)
-
-    sim.reset(0, hold=hold)
+    sim.reset(0, hold=human_hold(sim, plan))
     rgbs, depths = [], []
     steps_per_frame = round(1 / 30 / sim.dt)
     while sim.time < plan.duration:
@@ -67,7 +57,7 @@ def twin_frames():
         rgbs.append(rgb)
         depths.append(depth)
         for _ in range(steps_per_frame):
-            sim.data.ctrl[ix.hand_actuators] = target(sim.time)
+            sim.data.ctrl[ix.hand_actuators] = plan.hand_target(sim.time)
             mujoco.mj_step(sim.model, sim.data)
     CACHE.mkdir(parents=True, exist_ok=True)
     np.savez(cache, rgb=np.stack(rgbs), depth=np.stack(depths))

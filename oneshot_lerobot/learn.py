@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from ._util import json_default_lenient
 
 SKILL_SEQUENCE_FILE = "skill_sequence.json"
 TRACKED_POSES_FILE = "tracked_poses.npz"
@@ -189,7 +190,7 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
         if tracked is not None and hasattr(tracked, "save"):
             tracked.save(staging / "tracking")
         report["seconds"] = round(time.perf_counter() - t0, 2)
-        (staging / REPORT_FILE).write_text(json.dumps(report, indent=1, default=_json_default))
+        (staging / REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default_lenient))
         from .pik.timeline import plot_timeline
 
         plot_timeline(staging / TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
@@ -233,12 +234,3 @@ def _tracked_poses(tracked, db, geometry) -> tuple[np.ndarray, dict[str, np.ndar
     tool = _tool_id(db)
     return tracked[tool].poses, {name: tracked[name].poses for name in geometry}
 
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .._util import NullProgress, json_default
 from .episode_writer import ConversionError
 from .recipe import Recipe, StreamSpec
 
@@ -115,17 +116,9 @@ def write_bag_dataset(bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vc
     }
 
 
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
 def _bar(name: str, position: int | None, quiet: bool):
     if quiet:
-        return _NoBar()
+        return NullProgress()
     from tqdm import tqdm
 
     return tqdm(desc=f"convert {name}", unit="frame", position=position, leave=position in (None, 0), mininterval=0.5)
@@ -267,7 +260,7 @@ def convert_bags(bags: list[Path], recipe: Recipe, out: Path, *, repo_id: str | 
             provenance["bags"].append(prov)
         provenance["cameras"] = {k: v for prov in provenances for k, v in prov["cameras"].items()}
         provenance["categories"] = {k: v for prov in provenances for k, v in prov["categories"].items()}
-        (final / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=1, default=_json_default))
+        (final / PROVENANCE_FILE).write_text(json.dumps(provenance, indent=1, default=json_default))
         (final / RECIPE_COPY).write_text(recipe.to_yaml())
         info = json.loads((final / "meta" / "info.json").read_text())
         if out.exists():
@@ -279,13 +272,3 @@ def convert_bags(bags: list[Path], recipe: Recipe, out: Path, *, repo_id: str | 
                              features=info["features"], provenance=provenance, seconds=time.perf_counter() - t0)
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(type(o).__name__)

@@ -120,6 +120,11 @@ class DemoPlan:
             pos = pos + self.tremor_amplitude * np.sin(w[None, :] * t + self.tremor_phases).mean(axis=1)
         return pos, yaw, pitch
 
+    def hand_target(self, t: float) -> np.ndarray:
+        """Set-points of the human hand's servos at time t: TCP x y z, yaw, pitch, roll (roll stays 0)."""
+        pos, yaw, pitch = self.pose_params_at(t)
+        return np.array([pos[0], pos[1], pos[2], yaw, pitch, 0.0])
+
     def phase_spans(self) -> list[tuple[str, float, float]]:
         """Merged (phase, t_start, t_end) spans: the ground-truth segmentation."""
         spans: list[tuple[str, float, float]] = []

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._util import NullProgress
 from .config import TwinConfig
 from .demonstrator import make_demo_plan
 
@@ -108,7 +109,6 @@ def record_demonstration(out: Path, fmt: str = "ros1", *, seed: int = 0, n_balls
     writer = BagWriter(Path(out), fmt, overwrite=overwrite)  # refuses an existing path before any simulation
     plan = make_demo_plan(cfg, seed)
     sim = TwinSim(cfg)
-    ix = sim.index
     rng = np.random.default_rng(seed + 104729)
     if operator == "robot":
         from .robot import ArmDriver
@@ -118,12 +118,7 @@ def record_demonstration(out: Path, fmt: str = "ros1", *, seed: int = 0, n_balls
         hold = arm.hold
     else:
         arm = None
-
-        def hold(initial: bool = False) -> None:
-            target = _hand_target(plan, 0.0)
-            sim.data.ctrl[ix.hand_actuators] = target
-            if initial:
-                sim.data.qpos[ix.hand_qpos] = target
+        hold = human_hold(sim, plan)
 
     sim.reset(seed, hold=hold)
     sim.phase = plan.phase_at(0.0)
@@ -205,15 +200,23 @@ def record_demonstration(out: Path, fmt: str = "ros1", *, seed: int = 0, n_balls
     )
 
 
-def _hand_target(plan, t: float) -> np.ndarray:
-    pos, yaw, pitch = plan.pose_params_at(t)
-    return np.array([pos[0], pos[1], pos[2], yaw, pitch, 0.0])
+def human_hold(sim, plan):
+    """The `TwinSim.reset` hook for the human hand: put it at the plan's start on the first call, then hold it there."""
+    ix = sim.index
+
+    def hold(initial: bool = False) -> None:
+        target = plan.hand_target(0.0)
+        sim.data.ctrl[ix.hand_actuators] = target
+        if initial:
+            sim.data.qpos[ix.hand_qpos] = target
+
+    return hold
 
 
 def _drive(sim, plan, arm, t: float) -> None:
     """Set the actuators for the step starting at time t (the hand's servos, or the arm's loop)."""
     if arm is None:
-        sim.data.ctrl[sim.index.hand_actuators] = _hand_target(plan, t)
+        sim.data.ctrl[sim.index.hand_actuators] = plan.hand_target(t)
     else:
         arm.command(*plan.pose_at(t))
         arm.physics_step()
@@ -233,17 +236,9 @@ def _xyzw(quat_wxyz) -> tuple[float, float, float, float]:
     return (x, y, z, w)
 
 
-class _NoBar:
-    def update(self, n: float) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
 def _progress(total_frames: int, enabled: bool, desc: str):
     if not enabled:
-        return _NoBar()
+        return NullProgress()
     from tqdm import tqdm
 
     return tqdm(total=total_frames, desc=desc, unit="frame", mininterval=0.5)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from oneshot_lerobot.twin.demonstrator import make_demo_plan
+from oneshot_lerobot.twin.recorder import human_hold
 from oneshot_lerobot.twin.sim import TwinSim
 from tests.conftest import small_config
 
@@ -16,21 +17,11 @@ def _human_run(cfg, seed, until=None, check=None):
     sim = TwinSim(cfg)
     plan = make_demo_plan(cfg, seed)
     ix = sim.index
-
-    def target(t):
-        pos, yaw, pitch = plan.pose_params_at(t)
-        return np.array([*pos, yaw, pitch, 0.0])
-
-    def hold(initial=False):
-        sim.data.ctrl[ix.hand_actuators] = target(0.0)
-        if initial:
-            sim.data.qpos[ix.hand_qpos] = target(0.0)
-
-    sim.reset(seed, hold=hold)
+    sim.reset(seed, hold=human_hold(sim, plan))
     end = plan.duration if until is None else until
     step = 0
     while sim.time < end:
-        sim.data.ctrl[ix.hand_actuators] = target(sim.time)
+        sim.data.ctrl[ix.hand_actuators] = plan.hand_target(sim.time)
         mujoco.mj_step(sim.model, sim.data)
         step += 1
         if check is not None and step % CHECK_EVERY == 0:
