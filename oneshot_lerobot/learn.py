@@ -28,6 +28,7 @@ CLASSIFIER_TEXT = "skill_classifier.txt"
 REPORT_FILE = "learn_report.json"
 TIMELINE_FILE = "timeline.png"
 OBJECTS_COPY = "objects.yaml"
+CAMERA_FILE = "camera.json"  # the demo camera's intrinsics and extrinsics: the policy perceives with the same model
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OBJECTS = REPO_ROOT / "datasets" / "objects" / "twin_cell.yaml"
 POSE_SOURCES = ("perception", "ground_truth")
@@ -187,6 +188,7 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
         classifier.save(staging / CLASSIFIER_FILE)
         (staging / CLASSIFIER_TEXT).write_text(classifier.describe())
         shutil.copy(objects_path, staging / OBJECTS_COPY)
+        (staging / CAMERA_FILE).write_text(json.dumps(_camera(ep).to_dict(), indent=1))
         if tracked is not None and hasattr(tracked, "save"):
             tracked.save(staging / "tracking")
         report["seconds"] = round(time.perf_counter() - t0, 2)
@@ -215,6 +217,16 @@ def _container_geometry(db) -> dict:
     if not out:
         raise LearnError(f"{db.source}: the object database has no container: nothing to interact with")
     return out
+
+
+def _camera(ep: EpisodeData):
+    from .perception.camera import CameraModel
+    from .perception.errors import PerceptionError
+
+    try:
+        return CameraModel.from_conversion(ep.root)
+    except PerceptionError as exc:
+        raise LearnError(str(exc)) from None
 
 
 def _tool_id(db) -> str:

@@ -112,7 +112,8 @@ class TwinConfig:
     camera: CameraConfig = CameraConfig()
     physics: PhysicsConfig = PhysicsConfig()
     operator: Operator = "human"
-    robot_base: tuple[float, float, float] = (-0.65, 0.0, 0.15)  # Baxter torso frame in the world
+    robot_base: tuple[float, float, float] = (-0.6, -0.25, 0.15)  # Baxter torso frame in the world: chosen by a
+    # reachability scan so that digging in either container and pouring over the other stay clear of joint limits
     arm_mjcf: str | None = None  # path of another arm's MJCF to use instead of the built-in Baxter arm
     arm_ee_site: str = "right_hand"  # end-effector site name inside arm_mjcf
     markers: bool = True

@@ -34,6 +34,7 @@ LAMBDA_DAMPING = 1e-4  # regularizes (J M^-1 J^T)^-1 near singularities
 IK_DAMPING = 1e-3
 IK_MAX_ITERATIONS = 300
 IK_TOLERANCE = 1e-5  # m and rad
+VIA_ACCEPT_ERROR = 1e-3  # m / rad: a via pose reached worse than this counts as out of reach from that start
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -259,5 +260,37 @@ def solve_ik_multistart(model, data, site: int, qpos_adr: np.ndarray, dof_adr: n
         best_q, best_err = max(converged, key=lambda qe: joint_margin(qe[0], lower, upper))
     else:
         best_q, best_err = min(solutions, key=lambda qe: qe[1])
+    data.qpos[qpos_adr] = best_q
+    return best_q, best_err
+
+
+def solve_ik_for_task(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.ndarray, target_pos: np.ndarray,
+                      target_quat: np.ndarray, starts: list[np.ndarray], lower: np.ndarray, upper: np.ndarray,
+                      via: list[tuple[np.ndarray, np.ndarray]], posture: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, float]:
+    """A start configuration for (target_pos, target_quat) from which every `via` pose is reached by a short
+    joint-space continuation that stays clear of the joint limits.
+
+    The impedance law follows the TCP and pulls the redundant joint towards the start posture; a start whose
+    wrist must cross a limit to pour would flip the arm half-way through the task. So each converged start
+    solution is scored by the smallest joint margin over itself and its continuations to the via poses."""
+    candidates = []
+    for q0 in starts:
+        q, err = solve_ik(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, q0, lower, upper, posture)
+        if err < IK_TOLERANCE * 10:
+            candidates.append((q, err))
+    if not candidates:
+        return solve_ik_multistart(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, starts, lower,
+                                   upper, posture)
+    (best_q, best_err), best_score = candidates[0], -np.inf
+    for q, start_err in candidates:
+        score = joint_margin(q, lower, upper)
+        for pos, quat in via:
+            qv, err = solve_ik(model, data, site, qpos_adr, dof_adr, np.asarray(pos), np.asarray(quat), q, lower,
+                               upper, posture=q)
+            reach_penalty = 0.0 if err < VIA_ACCEPT_ERROR else 1.0
+            score = min(score, joint_margin(qv, lower, upper) - reach_penalty)
+        if score > best_score:
+            best_q, best_err, best_score = q, start_err, score
     data.qpos[qpos_adr] = best_q
     return best_q, best_err

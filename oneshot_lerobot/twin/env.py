@@ -45,6 +45,26 @@ def start_pose(cfg: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
     return np.array([cfg.source.position[0] - 0.12, mid_y, START_HEIGHT]), pose_quat(0.0, 0.0)
 
 
+# poses the scooping task visits, used to pick an arm posture that reaches all of them (yaw 0: the scoop points
+# along +x, as the cell is laid out); pitch is nose-down positive, heights over the containers' rims
+TASK_DIG_PITCH = 0.6  # rad
+TASK_SCOOPED_PITCH = -0.3  # rad
+TASK_POUR_PITCH = 1.4  # rad
+TASK_DIG_HEIGHT = 0.01  # m over the rim
+TASK_CARRY_HEIGHT = 0.09  # m over the rim
+
+
+def task_poses(cfg: TwinConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Digging into the source, the scoop filled, and pouring over the target: where the arm must be able to go."""
+    src, tgt = cfg.source, cfg.target
+    rim = src.wall + src.inner_size[2]
+    return [
+        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), pose_quat(0.0, TASK_DIG_PITCH)),
+        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), pose_quat(0.0, TASK_SCOOPED_PITCH)),
+        (np.array([tgt.position[0], tgt.position[1], rim + TASK_CARRY_HEIGHT]), pose_quat(0.0, TASK_POUR_PITCH)),
+    ]
+
+
 def action_from_pose(pos, quat, wrench=None) -> np.ndarray:
     """Pack a TCP target (and optional 6-D wrench target) into the env's action vector."""
     w = np.zeros(6) if wrench is None else np.asarray(wrench)
@@ -105,7 +125,7 @@ def _build_env_class():
             ).validate()
             self.sim.cfg = cfg
             pos, quat = start_pose(cfg)
-            self.arm.plan_start(pos, quat)
+            self.arm.plan_start(pos, quat, via=task_poses(cfg))
             bed_seed = int(rng.integers(0, 2**31 - 1))
             self.sim.reset(bed_seed, hold=self.arm.hold)
             self._substep_index = 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .baxter import HOME_QPOS
-from .control import ImpedanceController, kinematic_law, orientation_error, solve_ik_multistart
+from .control import ImpedanceController, kinematic_law, orientation_error, solve_ik_for_task, solve_ik_multistart
 
 IK_RANDOM_STARTS = 24
 IK_SEED = 12345  # the multi-start IK is deterministic
@@ -50,15 +50,24 @@ class ArmDriver:
         acts = np.asarray(ix.arm_actuators)
         self._actuators = slice(int(acts[0]), int(acts[0]) + len(acts)) if np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))) else acts
 
-    def plan_start(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-        """Joint configuration that puts the TCP at (pos, quat); becomes the null-space posture."""
+    def plan_start(self, pos: np.ndarray, quat: np.ndarray,
+                   via: list[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
+        """Joint configuration that puts the TCP at (pos, quat); becomes the null-space posture.
+
+        With `via` (poses the task will visit, e.g. digging in one container and pouring over another), the
+        start is chosen so that all of them stay reachable without crossing a joint limit."""
         import mujoco
 
         sim = self.sim
         ix = sim.index
         scratch = mujoco.MjData(sim.model)
-        q, err = solve_ik_multistart(sim.model, scratch, ix.tcp_site, ix.arm_qpos, ix.arm_dof, np.asarray(pos),
-                                     np.asarray(quat), self._starts, self.lower, self.upper, posture=self._home)
+        if via:
+            q, err = solve_ik_for_task(sim.model, scratch, ix.tcp_site, ix.arm_qpos, ix.arm_dof, np.asarray(pos),
+                                       np.asarray(quat), self._starts, self.lower, self.upper, via,
+                                       posture=self._home)
+        else:
+            q, err = solve_ik_multistart(sim.model, scratch, ix.tcp_site, ix.arm_qpos, ix.arm_dof, np.asarray(pos),
+                                         np.asarray(quat), self._starts, self.lower, self.upper, posture=self._home)
         if err > IK_ACCEPT_ERROR:
             raise UnreachablePose(f"TCP pose {np.round(pos, 3).tolist()} is out of the arm's reach (IK error {err:.3f})")
         self.q_start = q

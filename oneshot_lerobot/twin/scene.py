@@ -143,7 +143,7 @@ def _build(cfg: TwinConfig):
             scoop_parent = _attach_user_arm(spec, cfg)
         else:
             scoop_parent = add_baxter_right_arm(spec, world, cfg.robot_base, material="arm_mat")
-        scoop_pos, scoop_quat = [0.0, 0.0, 0.0], _scoop_in_hand_quat(cfg.scoop)
+        scoop_pos, scoop_quat = [0.0, 0.0, ROBOT_GRIP_DEPTH], ROBOT_GRIP_QUAT
     markers.extend(_add_scoop(spec, scoop_parent, scoop_pos, scoop_quat, cfg, geometry))
     _add_balls(spec, cfg)
     _add_camera(spec, cfg)
@@ -339,14 +339,11 @@ def _add_human_hand(spec, cfg: TwinConfig):
     return hand
 
 
-def _scoop_in_hand_quat(cfg: ScoopConfig) -> list[float]:
-    """Orientation of the scoop frame in the hand frame such that the handle continues the hand's z axis."""
-    r = cfg.handle_rise
-    x_s = np.array([-math.sin(r), 0.0, math.cos(r)])
-    y_s = np.array([0.0, 1.0, 0.0])
-    z_s = np.cross(x_s, y_s)
-    x, y, z, w = Rotation.from_matrix(np.column_stack([x_s, y_s, z_s])).as_quat()
-    return [w, x, y, z]
+# The robot holds the handle in a power grasp from the scoop's right side: the hand's approach axis (z, the last
+# joint's axis) is the scoop's pitch axis (y). Pitching the scoop to pour is then a turn of the last wrist joint
+# (+-3 rad on Baxter) instead of bending the wrist back towards the robot, which Baxter cannot do over a container.
+ROBOT_GRIP_DEPTH = 0.08  # m from the flange to the handle's axis, along the approach axis
+ROBOT_GRIP_QUAT = [math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0]  # scoop axes in the hand frame: x=x, y=z, z=-y
 
 
 def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> list[MarkerPlacement]:
