@@ -1,0 +1,449 @@
+"""The a priori skills of the paper's figure, each a control action with its sensor feedback and goal condition s*.
+
+A skill is parameterized by its demonstration segment Theta_i: the tool's trajectory X_i relative to the segment's
+reference object. At its start the skill re-targets X_i to where that object is now (`WorldModel`), so moving a
+container moves the motion, and follows it in time with the paper's two control laws:
+
+- eq. 2, the kinematic law, at the skill level: the commanded pose runs along the demonstrated path and is
+  corrected by x_{t+1} = x_t + k1 (f + k2 df), f the error between the demonstrated and the measured TCP pose, so a
+  tool held back by the bed or by gravity still gets where the demonstration went (the twin's arm loop then applies
+  its own eq. 2 set-point filter and eq. 3 impedance law at physics rate);
+- eq. 3, the impedance law, for the force-based skills: they also command the wrench F_d that the arm's impedance
+  law adds (tau = J^T F_d + ...), e.g. pushing along the scoop's motion through the bed, or pressing on a surface.
+
+Every skill ends on its goal condition ("goal") or on a timeout ("timeout"), and says which and why.
+Gains and limits are named, with units, in `SkillGains`; a policy's config can override them by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .poses import (from_xyzw, min_jerk, quat_from_rotvec, quat_mul, quat_to_matrix, rotation_error,
+                    rotvec_from_quat, sample, smooth_trajectory)
+
+KINEMATIC, FORCE = "kinematic", "force"
+GOAL, TIMEOUT = "goal", "timeout"
+
+
+@dataclass
+class SkillGains:
+    """Named gains and limits (SI units). Override any by name: `OneShotConfig.skill_gains={"UNSCOOP_TIME_SCALE": 2}`."""
+
+    TRACK_K1: float = 0.25  # eq. 2: fraction of the tracking error added to the command per control step
+    TRACK_K2: float = 0.0  # s, eq. 2 derivative weight on the error's rate
+    MAX_POSITION_OFFSET: float = 0.03  # m the command may lead the demonstrated path by (anti-windup)
+    MAX_ROTATION_OFFSET: float = 0.25  # rad
+    POSITION_TOLERANCE: float = 0.008  # m: a pose goal is reached within this
+    ROTATION_TOLERANCE: float = 0.08  # rad
+    SETTLE_TIMEOUT: float = 1.5  # s allowed after the demonstrated duration before a skill times out
+    BLEND_TIME: float = 0.4  # s over which a skill's start offset (where the last one ended) is blended out
+    SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
+    SCOOP_TIME_SCALE: float = 1.0  # the scoop's duration relative to the demonstration
+    SCOOP_PUSH_FORCE: float = 6.0  # N, F_d along the scoop's motion while it moves through the bed
+    UNSCOOP_TIME_SCALE: float = 1.6  # a robot pours slower than the person did: balls leave the lip, not fly off
+    FILLED_MIN_MASS: float = 0.010  # kg: s* "filled" holds above this payload
+    EMPTY_MAX_MASS: float = 0.004  # kg: s* "empty" holds below this payload (about one ball)
+    EMPTY_HOLD_TIME: float = 0.3  # s the payload must stay below EMPTY_MAX_MASS
+    POUR_HOLD_TIMEOUT: float = 3.0  # s the scoop stays tilted waiting to be empty
+    CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact
+    GUARD_FORCE: float = 4.0  # N of contact that stops a guarded move
+    GUARD_SPEED: float = 0.03  # m/s a guarded or contact move keeps going at after its path ended
+    TRANSITION_SPEED: float = 0.15  # m/s of a transition skill (no demonstrated segment)
+    TRANSITION_MIN_TIME: float = 0.6  # s
+    SERVO_PERCEIVE_EVERY: float = 10  # control steps between camera looks in visual servoing
+
+    @classmethod
+    def with_overrides(cls, overrides: dict | None) -> "SkillGains":
+        gains = cls()
+        names = {f.name for f in fields(cls)}
+        for key, value in (overrides or {}).items():
+            if key not in names:
+                raise ValueError(f"unknown skill gain {key!r}: known gains are {', '.join(sorted(names))}")
+            setattr(gains, key, float(value))
+        return gains
+
+
+@dataclass
+class SkillContext:
+    world: object  # WorldModel
+    payload: object  # PayloadSensor
+    gains: SkillGains
+    dt: float  # s, one control step
+
+
+class Skill:
+    """Follow a world-frame path in time with the eq. 2 tracker; subclasses add wrench targets and goal conditions."""
+
+    name = "skill"
+    kind = KINEMATIC
+
+    def __init__(self, spec: dict, fps: float) -> None:
+        self.spec = spec
+        self.fps = fps
+        self.reference = spec.get("reference_object", "")
+        self.goal_state = spec.get("goal_state", {})
+        self.transition = bool(spec.get("transition", False))
+        rel = spec.get("relative_trajectory", {}).get("values") or []
+        self.relative = np.asarray(rel, dtype=float).reshape(-1, 7)
+        self.outcome: str | None = None
+        self.reason = ""
+        self.t = 0.0
+        self.t_start = self.t_end = None
+
+    # ------------------------------------------------------------------ set-up
+    def time_scale(self, gains: SkillGains) -> float:
+        return 1.0 / gains.SPEED_SCALE
+
+    def world_path(self, ctx: SkillContext) -> tuple[np.ndarray, np.ndarray]:
+        """X_i re-targeted: the relative trajectory composed with the reference object's frame now."""
+        rel_pos, rel_quat = from_xyzw(self.relative)
+        rel_pos, rel_quat = smooth_trajectory(rel_pos, rel_quat)
+        origin, rot = ctx.world.frame(self.reference)
+        ref_quat = ctx.world.objects[self.reference].pose[3:]
+        pos = origin + rel_pos @ rot.T
+        quats = np.stack([quat_mul(ref_quat, q) for q in rel_quat])
+        return pos, quats
+
+    def start(self, ctx: SkillContext, state, clock: float) -> None:
+        self.path_pos, self.path_quat = self.world_path(ctx)
+        self.duration = max(len(self.path_pos) - 1, 1) / self.fps * self.time_scale(ctx.gains)
+        # where the previous skill left the tool, relative to this path's start: blended out over BLEND_TIME
+        self.start_offset = np.concatenate([state.pos - self.path_pos[0], rotation_error(state.quat, self.path_quat[0])])
+        self.offset = np.zeros(6)
+        self.last_error = None
+        self.t = 0.0
+        self.t_start = clock
+        self.outcome = None
+
+    # ------------------------------------------------------------------ per step
+    def progress(self, ctx: SkillContext, state) -> float:
+        """Index into the path for the current time (subclasses may hold or stretch it)."""
+        return min(self.t / self.duration, 1.0) * (len(self.path_pos) - 1)
+
+    def desired(self, ctx: SkillContext, state) -> tuple[np.ndarray, np.ndarray]:
+        pos, quat = sample(self.path_pos, self.path_quat, self.progress(ctx, state))
+        blend = 1.0 - min_jerk(self.t / ctx.gains.BLEND_TIME) if ctx.gains.BLEND_TIME > 0 else 0.0
+        if blend > 0:
+            pos = pos + blend * self.start_offset[:3]
+            quat = quat_mul(quat_from_rotvec(blend * self.start_offset[3:]), quat)
+        return pos, quat
+
+    def wrench(self, ctx: SkillContext, state, desired) -> np.ndarray:
+        return np.zeros(6)
+
+    def step(self, ctx: SkillContext, state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One control step: (TCP target position, quaternion w x y z, wrench F_d) for the arm."""
+        g = ctx.gains
+        pos, quat = self.desired(ctx, state)
+        error = np.concatenate([pos - state.pos, rotation_error(quat, state.quat)])
+        d_error = np.zeros(6) if self.last_error is None else (error - self.last_error) / ctx.dt
+        self.last_error = error
+        # eq. 2 on the command: x_{t+1} = x_t + k1 (f + k2 df), with its lead over the path bounded
+        self.offset += g.TRACK_K1 * (error + g.TRACK_K2 * d_error)
+        self.offset[:3] = _clip_norm(self.offset[:3], g.MAX_POSITION_OFFSET)
+        self.offset[3:] = _clip_norm(self.offset[3:], g.MAX_ROTATION_OFFSET)
+        cmd_pos = pos + self.offset[:3]
+        cmd_quat = quat_mul(quat_from_rotvec(self.offset[3:]), quat)
+        wrench = self.wrench(ctx, state, (pos, quat))
+        self.t += ctx.dt
+        self.check(ctx, state, error)
+        return cmd_pos, cmd_quat, wrench
+
+    # ------------------------------------------------------------------ ending
+    def pose_reached(self, ctx: SkillContext, error: np.ndarray) -> bool:
+        g = ctx.gains
+        return (self.t >= self.duration and float(np.linalg.norm(error[:3])) <= g.POSITION_TOLERANCE
+                and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE)
+
+    def goal_reached(self, ctx: SkillContext, state, error: np.ndarray) -> bool:
+        """s*: by default the demonstrated end pose, re-targeted."""
+        return self.pose_reached(ctx, error)
+
+    def timeout(self, ctx: SkillContext) -> float:
+        return self.duration + ctx.gains.SETTLE_TIMEOUT
+
+    def check(self, ctx: SkillContext, state, error: np.ndarray) -> None:
+        if self.goal_reached(ctx, state, error):
+            self.finish(GOAL, self.goal_description(ctx))
+        elif self.t >= self.timeout(ctx):
+            self.finish(TIMEOUT, self.timeout_description(ctx, error))
+
+    def goal_description(self, ctx: SkillContext) -> str:
+        return "end pose reached"
+
+    def timeout_description(self, ctx: SkillContext, error: np.ndarray) -> str:
+        return (f"end pose not reached in {self.timeout(ctx):.1f} s (off by {1000 * np.linalg.norm(error[:3]):.0f} mm, "
+                f"{math.degrees(np.linalg.norm(error[3:])):.0f} deg)")
+
+    def finish(self, outcome: str, reason: str) -> None:
+        self.outcome = outcome
+        self.reason = reason
+        self.t_end = self.t_start + self.t if self.t_start is not None else None
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v * (limit / n) if n > limit else v
+
+
+# ---------------------------------------------------------------------- kinematic skills (eq. 2)
+class Approach(Skill):
+    """Move the (empty) tool to the pre-interaction pose near the reference object."""
+
+    name = "approach"
+
+
+class Transport(Skill):
+    """Carry the loaded tool to the goal object, holding its orientation as demonstrated."""
+
+    name = "transport"
+
+
+class Grasp(Skill):
+    """Reach the grasp pose. On the twin the scoop is fixed in the hand, so grasping is reaching the pose."""
+
+    name = "grasp"
+
+
+class Retract(Skill):
+    """Lift the tool out of the reference object; s* includes the demonstrated tool state (filled or empty)."""
+
+    name = "retract"
+
+    def goal_reached(self, ctx, state, error) -> bool:
+        if not self.pose_reached(ctx, error):
+            return False
+        if self.goal_state.get("tool_state") == "filled":
+            return ctx.payload.mass >= ctx.gains.FILLED_MIN_MASS
+        return True
+
+    def goal_description(self, ctx) -> str:
+        return f"lifted, payload {1000 * ctx.payload.mass:.0f} g"
+
+    def timeout_description(self, ctx, error) -> str:
+        if self.goal_state.get("tool_state") == "filled" and ctx.payload.mass < ctx.gains.FILLED_MIN_MASS:
+            return (f"the tool came up with {1000 * ctx.payload.mass:.0f} g, below the "
+                    f"{1000 * ctx.gains.FILLED_MIN_MASS:.0f} g of s* 'filled'")
+        return super().timeout_description(ctx, error)
+
+
+class VisualServoing(Skill):
+    """Follow the path while re-measuring the reference object every few steps (it may move)."""
+
+    name = "visual_servoing"
+
+    def wants_image(self, ctx: SkillContext) -> bool:
+        every = max(int(ctx.gains.SERVO_PERCEIVE_EVERY), 1)
+        return int(round(self.t / ctx.dt)) % every == 0
+
+    def retarget(self, ctx: SkillContext) -> None:
+        self.path_pos, self.path_quat = self.world_path(ctx)
+
+
+class GuardedMove(Skill):
+    """Move along the path until the F/T feels contact (s*: contact); continue slowly past the path's end."""
+
+    name = "guarded_move"
+
+    def start(self, ctx, state, clock) -> None:
+        super().start(ctx, state, clock)
+        direction = self.path_pos[-1] - self.path_pos[0]
+        n = float(np.linalg.norm(direction))
+        self.direction = direction / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
+        self.extension = 0.0
+        self.baseline = ctx.payload.contact_force.copy()
+
+    def contact(self, ctx) -> float:
+        return float(np.linalg.norm(ctx.payload.contact_force - self.baseline))
+
+    def desired(self, ctx, state):
+        pos, quat = super().desired(ctx, state)
+        if self.t > self.duration:
+            self.extension += ctx.gains.GUARD_SPEED * ctx.dt
+        return pos + self.extension * self.direction, quat
+
+    def goal_reached(self, ctx, state, error) -> bool:
+        return self.contact(ctx) >= ctx.gains.GUARD_FORCE
+
+    def goal_description(self, ctx) -> str:
+        return f"contact felt ({self.contact(ctx):.1f} N)"
+
+    def timeout_description(self, ctx, error) -> str:
+        return f"no contact within {self.timeout(ctx):.1f} s (felt {self.contact(ctx):.1f} N)"
+
+
+# ---------------------------------------------------------------------- force-based skills (eq. 3)
+class Scoop(Skill):
+    """Drive the scoop through the bed along the demonstrated (re-targeted) path. Force-based: besides the pose it
+    commands F_d along the motion, the push a person gives against the bed's resistance, and eq. 2's correction
+    makes up for what the bed still holds back. s*: the demonstrated end pose, in the bed, reached."""
+
+    name = "scoop"
+    kind = FORCE
+
+    def time_scale(self, gains) -> float:
+        return gains.SCOOP_TIME_SCALE / gains.SPEED_SCALE
+
+    def wrench(self, ctx, state, desired) -> np.ndarray:
+        u = self.progress(ctx, state)
+        i = min(int(u), len(self.path_pos) - 2)
+        if i < 0 or self.t >= self.duration:
+            return np.zeros(6)
+        direction = self.path_pos[i + 1] - self.path_pos[i]
+        n = float(np.linalg.norm(direction))
+        if n < 1e-6:
+            return np.zeros(6)
+        return np.concatenate([ctx.gains.SCOOP_PUSH_FORCE * direction / n, np.zeros(3)])
+
+    def goal_description(self, ctx) -> str:
+        return "drag through the bed completed"
+
+
+class Unscoop(Skill):
+    """Tilt the scoop over the goal container as demonstrated, slower, and hold the tilt until the F/T says the scoop
+    is empty (s*: empty), then come back as demonstrated."""
+
+    name = "unscoop"
+    kind = FORCE
+
+    def time_scale(self, gains) -> float:
+        return gains.UNSCOOP_TIME_SCALE / gains.SPEED_SCALE
+
+    def start(self, ctx, state, clock) -> None:
+        super().start(ctx, state, clock)
+        tilt = [np.linalg.norm(rotvec_from_quat(quat_mul(q, _conj(self.path_quat[0])))) for q in self.path_quat]
+        self.peak = int(np.argmax(tilt))
+        self.u = 0.0
+        self.held = 0.0
+        self.empty_for = 0.0
+        self.emptied = False
+
+    def progress(self, ctx, state) -> float:
+        return self.u
+
+    def step(self, ctx, state):
+        g = ctx.gains
+        mass = ctx.payload.mass
+        self.empty_for = self.empty_for + ctx.dt if mass <= g.EMPTY_MAX_MASS else 0.0
+        if self.empty_for >= g.EMPTY_HOLD_TIME:
+            self.emptied = True
+        at_peak = self.u >= self.peak
+        if at_peak and not self.emptied and self.held < g.POUR_HOLD_TIMEOUT:
+            self.held += ctx.dt  # hold the tilt: the balls are still leaving
+        else:
+            self.u = min(self.u + (len(self.path_pos) - 1) * ctx.dt / self.duration, len(self.path_pos) - 1.0)
+        return super().step(ctx, state)
+
+    def goal_reached(self, ctx, state, error) -> bool:
+        return self.emptied and self.u >= len(self.path_pos) - 1 and self.pose_reached_now(ctx, error)
+
+    def pose_reached_now(self, ctx, error) -> bool:
+        g = ctx.gains
+        return float(np.linalg.norm(error[:3])) <= g.POSITION_TOLERANCE and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE
+
+    def timeout(self, ctx) -> float:
+        return self.duration + ctx.gains.POUR_HOLD_TIMEOUT + ctx.gains.SETTLE_TIMEOUT
+
+    def goal_description(self, ctx) -> str:
+        return f"emptied (payload {1000 * ctx.payload.mass:.0f} g) and back to the end pose"
+
+    def timeout_description(self, ctx, error) -> str:
+        if not self.emptied:
+            return f"the scoop still holds {1000 * ctx.payload.mass:.0f} g after {self.timeout(ctx):.1f} s"
+        return super().timeout_description(ctx, error)
+
+
+class MoveToContact(Skill):
+    """Move towards the surface with F_d = CONTACT_FORCE along the motion until that force is felt back."""
+
+    name = "move_to_contact"
+    kind = FORCE
+
+    def start(self, ctx, state, clock) -> None:
+        super().start(ctx, state, clock)
+        direction = self.path_pos[-1] - self.path_pos[0]
+        n = float(np.linalg.norm(direction))
+        self.direction = direction / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
+        self.extension = 0.0
+        self.baseline = ctx.payload.contact_force.copy()
+
+    def desired(self, ctx, state):
+        pos, quat = super().desired(ctx, state)
+        if self.t > self.duration:
+            self.extension += ctx.gains.GUARD_SPEED * ctx.dt
+        return pos + self.extension * self.direction, quat
+
+    def wrench(self, ctx, state, desired) -> np.ndarray:
+        return np.concatenate([ctx.gains.CONTACT_FORCE * self.direction, np.zeros(3)])
+
+    def felt(self, ctx) -> float:
+        return float(-(ctx.payload.contact_force - self.baseline) @ self.direction)
+
+    def goal_reached(self, ctx, state, error) -> bool:
+        return self.felt(ctx) >= 0.8 * ctx.gains.CONTACT_FORCE
+
+    def goal_description(self, ctx) -> str:
+        return f"in contact ({self.felt(ctx):.1f} N)"
+
+    def timeout_description(self, ctx, error) -> str:
+        return f"no contact within {self.timeout(ctx):.1f} s (felt {self.felt(ctx):.1f} N)"
+
+
+class MoveWithContact(Skill):
+    """Slide along the path keeping F_d = CONTACT_FORCE into the surface (down the reference object's z)."""
+
+    name = "move_with_contact"
+    kind = FORCE
+
+    def wrench(self, ctx, state, desired) -> np.ndarray:
+        _, rot = ctx.world.frame(self.reference)
+        return np.concatenate([-ctx.gains.CONTACT_FORCE * rot[:, 2], np.zeros(3)])
+
+
+class Transition(Skill):
+    """A transition skill with no demonstrated segment: a minimum-jerk move to where the next skill starts."""
+
+    kind = KINEMATIC
+
+    def __init__(self, spec: dict, fps: float, name: str) -> None:
+        super().__init__(spec, fps)
+        self.name = name
+        self.goal_pose: tuple[np.ndarray, np.ndarray] | None = None
+
+    def start(self, ctx, state, clock) -> None:
+        goal_pos, goal_quat = self.goal_pose if self.goal_pose is not None else (state.pos, state.quat)
+        distance = float(np.linalg.norm(goal_pos - state.pos))
+        duration = max(distance / ctx.gains.TRANSITION_SPEED, ctx.gains.TRANSITION_MIN_TIME)
+        n = max(int(round(duration * self.fps)), 2)
+        s = np.array([min_jerk(k / (n - 1)) for k in range(n)])
+        from .poses import slerp
+
+        self.relative = np.zeros((0, 7))
+        self._pos = state.pos[None, :] + s[:, None] * (goal_pos - state.pos)[None, :]
+        self._quat = np.stack([slerp(state.quat, goal_quat, float(v)) for v in s])
+        super().start(ctx, state, clock)
+
+    def world_path(self, ctx):
+        return self._pos, self._quat
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+SKILL_CLASSES: dict[str, type[Skill]] = {cls.name: cls for cls in (
+    Approach, Grasp, Transport, Retract, Scoop, Unscoop, GuardedMove, VisualServoing, MoveWithContact, MoveToContact)}
+
+
+def make_skill(spec: dict, fps: float) -> Skill:
+    """The skill object for one entry of a skill sequence."""
+    name = spec.get("skill")
+    if spec.get("transition") or not spec.get("relative_trajectory", {}).get("values"):
+        return Transition(spec, fps, name or "transition")
+    if name not in SKILL_CLASSES:
+        raise ValueError(f"skill {name!r} is not an a priori skill this library has: {', '.join(SKILL_CLASSES)}")
+    return SKILL_CLASSES[name](spec, fps)

@@ -1,0 +1,228 @@
+"""`SkillRuntime`: a learned skill sequence executed step by step, the part of `OneShotPolicy` that computes actions.
+
+One runtime drives one robot (one env). Per control step `act(state, rgb, depth)` returns the twin's 13-D action
+(TCP target pose, wrench target F_d). An episode goes:
+
+1. perceive (PERCEIVE_STEPS steps): hold still, find the reference objects with the camera, tare the wrist F/T;
+2. the skills of the sequence, in order, each from where the last one ended, each to its goal condition or timeout;
+3. done: hold the last pose.
+
+`mode="replay"` is the baseline the paper's method is measured against: the demonstrator's own tool trajectory
+(as perceived in the demonstration, world frame) replayed open loop, with no perception and no re-targeting.
+
+The hot path (`act` between camera looks) is plain numpy: well under a millisecond.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .library import GOAL, SkillContext, SkillGains, Transition, VisualServoing, make_skill
+from .poses import from_xyzw
+from .world import PayloadSensor, RobotState, WorldModel
+
+SEQUENCE_FORMAT = "oneshot-lerobot skill sequence v1"
+MODES = ("skills", "replay")
+CONTROL_RATE = 30.0  # Hz, one act() per env step
+PERCEIVE_STEPS = 3  # camera frames looked at (and F/T samples taken) before the first skill
+ACTION_DIM = 13
+
+
+class PolicyFolderFiles:
+    """The files a policy folder must hold for the runtime (written by `oneshot learn`)."""
+
+    SKILL_SEQUENCE = "skill_sequence.json"
+    OBJECTS = "objects.yaml"
+    CAMERA = "camera.json"
+    TRACKED_POSES = "tracked_poses.npz"
+    REQUIRED = (SKILL_SEQUENCE, OBJECTS, CAMERA, TRACKED_POSES)
+
+
+class RuntimeError_(ValueError):
+    """A policy folder the runtime cannot run (missing or malformed files): one line, what and where."""
+
+
+class SkillRuntime:
+    def __init__(self, sequence: dict, objects_yaml: Path, camera: dict, tracked: dict[str, np.ndarray], *,
+                 mode: str = "skills", gains: dict | None = None, source: str = "policy") -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: choose one of {', '.join(MODES)}")
+        if sequence.get("format") != SEQUENCE_FORMAT:
+            raise RuntimeError_(f"{source}: skill sequence format {sequence.get('format')!r} is not "
+                                f"{SEQUENCE_FORMAT!r}: re-run `oneshot learn` with this version")
+        self.mode = mode
+        self.sequence = sequence
+        self.fps = float(sequence.get("fps", CONTROL_RATE))
+        self.gains = SkillGains.with_overrides(gains)
+        self.dt = 1.0 / CONTROL_RATE
+        self.payload = PayloadSensor(self.dt)
+        demo_objects = {k[len("object_"):]: v for k, v in tracked.items() if k.startswith("object_")}
+        references = {s.get("reference_object") for s in sequence.get("skills", []) if s.get("reference_object")}
+        missing = sorted(r for r in references if r not in demo_objects)
+        if missing:
+            raise RuntimeError_(f"{source}: the skill sequence refers to {missing[0]!r}, which has no demonstrated "
+                                f"poses in {PolicyFolderFiles.TRACKED_POSES}: re-run `oneshot learn`")
+        self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
+        self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
+        self.demo_tool = np.asarray(tracked["tool"], dtype=float)
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_folder(cls, folder: str | Path, *, mode: str = "skills", gains: dict | None = None) -> "SkillRuntime":
+        folder = Path(folder)
+        missing = [f for f in PolicyFolderFiles.REQUIRED if not (folder / f).is_file()]
+        if missing:
+            raise RuntimeError_(f"{folder}: policy folder lacks {', '.join(missing)}: re-run `oneshot learn` to write it")
+        try:
+            sequence = json.loads((folder / PolicyFolderFiles.SKILL_SEQUENCE).read_text())
+            camera = json.loads((folder / PolicyFolderFiles.CAMERA).read_text())
+        except json.JSONDecodeError as exc:
+            raise RuntimeError_(f"{folder}: unreadable JSON ({exc}): re-run `oneshot learn`") from None
+        with np.load(folder / PolicyFolderFiles.TRACKED_POSES) as z:
+            tracked = {k: z[k] for k in z.files}
+        if "tool" not in tracked:
+            raise RuntimeError_(f"{folder / PolicyFolderFiles.TRACKED_POSES}: no 'tool' trajectory: re-run `oneshot learn`")
+        return cls(sequence, folder / PolicyFolderFiles.OBJECTS, camera, tracked, mode=mode, gains=gains,
+                   source=str(folder))
+
+    # ------------------------------------------------------------------ episode
+    def reset(self) -> None:
+        self.payload.reset()
+        if self.world is not None:
+            self.world.reset()
+        self.steps = 0
+        self.skills = [make_skill(s, self.fps) for s in self.sequence.get("skills", [])]
+        self.index = -1  # -1: perceiving
+        self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.payload_log: list[tuple[str, float]] = []
+        self._replay_pos, self._replay_quat = from_xyzw(_bridge(self.demo_tool))
+
+    @property
+    def done(self) -> bool:
+        if self.mode == "replay":
+            return self.steps >= len(self._replay_pos)
+        return self.index >= len(self.skills)
+
+    @property
+    def active_skill(self) -> str:
+        if self.mode == "replay":
+            return "done" if self.done else "replay"
+        if self.index < 0:
+            return "perceive"
+        return "done" if self.done else self.skills[self.index].name
+
+    @property
+    def needs_image(self) -> bool:
+        if self.mode == "replay":
+            return False
+        if self.index < 0:
+            return True
+        if not self.done and isinstance(self.skills[self.index], VisualServoing):
+            return self.skills[self.index].wants_image(self.ctx)
+        return False
+
+    def act(self, state_vector: np.ndarray, rgb: np.ndarray | None = None,
+            depth_mm: np.ndarray | None = None) -> np.ndarray:
+        state = RobotState.from_vector(state_vector)
+        self.payload.update(state)
+        if self.mode == "replay":
+            k = min(self.steps, len(self._replay_pos) - 1)
+            self.steps += 1
+            return _action(self._replay_pos[k], self._replay_quat[k], np.zeros(6))
+        if self.hold_pose is None:
+            self.hold_pose = (state.pos.copy(), state.quat.copy())
+        if self.index < 0:
+            return self._perceive(state, rgb, depth_mm)
+        if self.done:
+            self.steps += 1
+            return _action(*self.hold_pose, np.zeros(6))
+        skill = self.skills[self.index]
+        if isinstance(skill, VisualServoing) and rgb is not None and skill.wants_image(self.ctx):
+            self.world.observe(rgb, depth_mm)
+            self.world.commit()
+            skill.retarget(self.ctx)
+        pos, quat, wrench = skill.step(self.ctx, state)
+        self.steps += 1
+        if skill.outcome is not None:
+            self.payload_log.append((skill.name, self.payload.mass))
+            self.hold_pose = (pos, quat)
+            self._start_next(state)
+        return _action(pos, quat, wrench)
+
+    def _perceive(self, state: RobotState, rgb, depth_mm) -> np.ndarray:
+        if rgb is not None:
+            self.world.observe(rgb, depth_mm)
+        self.payload.add_tare_sample()
+        self.steps += 1
+        if self.steps >= PERCEIVE_STEPS:
+            self.world.commit()
+            self.payload.finish_tare()
+            self._start_next(state)
+        return _action(*self.hold_pose, np.zeros(6))
+
+    def _start_next(self, state: RobotState) -> None:
+        self.index += 1
+        if self.done:
+            return
+        skill = self.skills[self.index]
+        if isinstance(skill, Transition):
+            nxt = next((s for s in self.skills[self.index + 1:] if not isinstance(s, Transition)), None)
+            if nxt is not None:
+                pos, quat = nxt.world_path(self.ctx)
+                skill.goal_pose = (pos[0], quat[0])
+        skill.start(self.ctx, state, self.steps * self.dt)
+
+    # ------------------------------------------------------------------ report
+    def report(self) -> dict[str, Any]:
+        """Per-skill outcomes, the F/T's estimate of the masses moved, and what perception found."""
+        skills = []
+        for i, s in enumerate(self.skills if self.mode == "skills" else []):
+            outcome = s.outcome or ("running" if i == self.index else "pending")
+            skills.append({"skill": s.name, "kind": s.kind, "transition": s.transition, "reference": s.reference,
+                           "outcome": outcome, "reason": s.reason,
+                           "t_start_s": None if s.t_start is None else round(s.t_start, 3),
+                           "t_end_s": None if s.t_end is None else round(s.t_end, 3)})
+        for entry, (name, mass) in zip([e for e in skills if e["outcome"] not in ("running", "pending")], self.payload_log):
+            entry["payload_kg_end"] = round(mass, 5)
+        return {"mode": self.mode, "skills": skills, "ft_estimate": self._ft_estimate(),
+                "perception": [] if self.world is None else [o.as_dict() for o in self.world.objects.values()],
+                "all_goals_reached": bool(skills) and all(e["outcome"] == GOAL for e in skills)}
+
+    def _ft_estimate(self) -> dict[str, float | None]:
+        """Scooped = payload when the tool came out of the source (end of retract); delivered = what left the scoop
+        over the goal (end of transport minus end of unscoop); lost = scooped minus end of transport."""
+        by = {}
+        for name, mass in self.payload_log:
+            by.setdefault(name, mass)
+        scooped, carried, left = by.get("retract"), by.get("transport"), by.get("unscoop")
+        out: dict[str, float | None] = {"scooped_kg": scooped, "delivered_kg": None, "lost_kg": None}
+        if carried is not None and left is not None:
+            out["delivered_kg"] = max(carried - left, 0.0)
+        if scooped is not None and carried is not None:
+            out["lost_kg"] = max(scooped - carried, 0.0)
+        return {k: None if v is None else round(float(v), 5) for k, v in out.items()}
+
+
+def _action(pos: np.ndarray, quat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    q = quat / np.linalg.norm(quat)
+    return np.concatenate([pos, q, wrench]).astype(np.float32)
+
+
+def _bridge(poses: np.ndarray) -> np.ndarray:
+    """Fill frames the tracker lost (NaN) with the last valid pose before them (the first valid one at the start)."""
+    poses = np.array(poses, dtype=float)
+    valid = np.all(np.isfinite(poses), axis=1)
+    if not valid.any():
+        raise RuntimeError_("the demonstrated tool trajectory has no valid pose")
+    last = poses[np.argmax(valid)]
+    for i in range(len(poses)):
+        if valid[i]:
+            last = poses[i]
+        else:
+            poses[i] = last
+    return poses

@@ -1,0 +1,159 @@
+"""What the skills know about the cell at run time: where the reference objects are now, and the scoop's payload.
+
+- Object poses come from the camera, with the same ArUco perception and the same camera model as the
+  demonstration was learned with (`camera.json`, `objects.yaml` in the policy folder). The RGB image is enough
+  (PnP on the marker corners); depth, where the caller passes it, refines the marker planes. Objects on the table
+  are re-targeted in the plane: their x, y and heading are measured, height and tilt stay the demonstration's.
+- The payload comes from the wrist F/T sensor. At rest the sensor reads, in the world frame, the weight of what
+  hangs on it; the empty scoop's reading is taken once at the start (a tare, as on the real cell), so
+  payload = (R F - F_tare) . z / g whatever the scoop's orientation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .poses import from_xyzw, quat_mul, quat_to_matrix, yaw_of, yaw_quat
+
+GRAVITY = 9.81  # m/s^2
+FT_FILTER_TIME = 0.1  # s, first-order low-pass on the F/T force before the payload is read from it
+MIN_CONFIDENCE = 0.05  # a marker observation below this confidence is not used for re-targeting
+
+
+@dataclass
+class RobotState:
+    """The twin's `agent_pos` / the dataset's `observation.state` (20): joints, TCP pose, wrist wrench."""
+
+    q: np.ndarray
+    pos: np.ndarray
+    quat: np.ndarray  # w x y z
+    wrench: np.ndarray  # sensor frame; the F/T site has the TCP's orientation
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> "RobotState":
+        v = np.asarray(v, dtype=float)
+        quat = v[10:14]
+        n = np.linalg.norm(quat)
+        return cls(v[0:7], v[7:10], quat / n if n > 0 else np.array([1.0, 0, 0, 0]), v[14:20])
+
+
+class PayloadSensor:
+    """Payload mass (kg) from the wrist F/T, tared on the empty scoop."""
+
+    def __init__(self, control_period: float) -> None:
+        self.alpha = control_period / (FT_FILTER_TIME + control_period)
+        self.reset()
+
+    def reset(self) -> None:
+        self._tare_samples: list[np.ndarray] = []
+        self.tare: np.ndarray | None = None
+        self.force_world = np.zeros(3)
+        self._started = False
+
+    def update(self, state: RobotState) -> None:
+        f = quat_to_matrix(state.quat) @ state.wrench[:3]
+        if self._started:
+            self.force_world += self.alpha * (f - self.force_world)
+        else:
+            self.force_world, self._started = f, True
+
+    def add_tare_sample(self) -> None:
+        self._tare_samples.append(self.force_world.copy())
+
+    def finish_tare(self) -> None:
+        if self._tare_samples:
+            self.tare = np.median(np.stack(self._tare_samples), axis=0)
+
+    @property
+    def mass(self) -> float:
+        if self.tare is None:
+            return 0.0
+        return max(float(self.force_world[2] - self.tare[2]) / GRAVITY, 0.0)
+
+    @property
+    def contact_force(self) -> np.ndarray:
+        """World force on the tool beyond its tared weight (N): what pushes back at it."""
+        return np.zeros(3) if self.tare is None else self.force_world - self.tare
+
+
+@dataclass
+class ObjectEstimate:
+    """Where a reference object is now: its planar pose (re-targeting) and how it was found."""
+
+    object_id: str
+    demo_pose: np.ndarray  # (7,) x y z qw qx qy qz, median over the demonstration
+    pose: np.ndarray  # (7,) x y z qw qx qy qz now
+    seen_frames: int = 0
+    source: str = "demonstration"  # "camera" once seen
+
+    @property
+    def shift(self) -> np.ndarray:
+        return self.pose[:3] - self.demo_pose[:3]
+
+    def as_dict(self) -> dict:
+        return {"object": self.object_id, "source": self.source, "seen_frames": self.seen_frames,
+                "position_m": np.round(self.pose[:3], 4).tolist(),
+                "shift_from_demo_m": np.round(self.shift, 4).tolist(),
+                "yaw_change_deg": round(math.degrees(yaw_of(self.pose[3:]) - yaw_of(self.demo_pose[3:])), 2)}
+
+
+@dataclass
+class WorldModel:
+    """Reference objects' poses, from the camera, falling back to the demonstration's where an object is unseen."""
+
+    estimator: object  # perception.estimator.MarkerPoseEstimator
+    objects: dict[str, ObjectEstimate]
+    _samples: dict[str, list[np.ndarray]] = field(default_factory=dict)
+
+    @classmethod
+    def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray]) -> "WorldModel":
+        """`demo_object_poses`: object id -> (n, 7) x y z qx qy qz qw over the demonstration."""
+        from ..perception.camera import CameraModel
+        from ..perception.estimator import MarkerPoseEstimator
+        from ..perception.objects import load_objects
+
+        db = load_objects(objects_yaml)
+        camera = CameraModel.from_dict(camera_dict, name=camera_dict.get("name", ""), source="camera.json")
+        estimator = MarkerPoseEstimator(db, camera)
+        objects = {}
+        for oid, poses in demo_object_poses.items():
+            pos, quats = from_xyzw(poses[np.all(np.isfinite(poses), axis=1)])
+            demo = np.concatenate([np.median(pos, axis=0), quats[len(quats) // 2]])
+            objects[oid] = ObjectEstimate(oid, demo, demo.copy())
+        return cls(estimator, objects)
+
+    def reset(self) -> None:
+        self._samples = {}
+        for est in self.objects.values():
+            est.pose = est.demo_pose.copy()
+            est.seen_frames = 0
+            est.source = "demonstration"
+
+    def observe(self, rgb: np.ndarray, depth_mm: np.ndarray | None = None) -> None:
+        """Add one camera frame's observations of the reference objects."""
+        found = self.estimator.estimate(rgb, depth_mm)
+        for oid, obs in found.items():
+            if oid in self.objects and obs.confidence >= MIN_CONFIDENCE:
+                self._samples.setdefault(oid, []).append(np.asarray(obs.pose, dtype=float))
+
+    def commit(self) -> None:
+        """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated)."""
+        for oid, samples in self._samples.items():
+            est = self.objects[oid]
+            pos, quats = from_xyzw(np.stack(samples))
+            xy = np.median(pos[:, :2], axis=0)
+            yaws = np.array([yaw_of(q) for q in quats])
+            dyaw = math.atan2(np.median(np.sin(yaws)), np.median(np.cos(yaws))) - yaw_of(est.demo_pose[3:])
+            quat = quat_mul(yaw_quat(dyaw), est.demo_pose[3:])
+            est.pose = np.concatenate([[xy[0], xy[1], est.demo_pose[2]], quat])
+            est.seen_frames = len(samples)
+            est.source = "camera"
+        self._samples = {}
+
+    def frame(self, object_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """(position, rotation matrix) of the object's frame now."""
+        est = self.objects[object_id]
+        return est.pose[:3], quat_to_matrix(est.pose[3:])
