@@ -1,0 +1,117 @@
+"""`OneShotScoopingEnv`: the twin's LeRobot `EnvConfig` (type "oneshot_scooping"), so `lerobot-eval` can run it.
+
+    lerobot-eval --policy.path=policies/NAME --env.type=oneshot_scooping \
+        --env.discover_packages_path=oneshot_lerobot --eval.n_episodes=4 --eval.batch_size=1 --output_dir=DIR
+
+`--env.discover_packages_path=oneshot_lerobot` makes LeRobot import `oneshot_lerobot` and each of its top-level
+subpackages, among them `oneshot_lerobot.envs` (this config, and the gym id) and `oneshot_lerobot.policies` (the
+"oneshot" policy type). Importing this module registers the twin with gymnasium (`register_gym`), so the gym id
+exists whenever the config class does; `package_name` names this package too, for LeRobot's fallback import.
+
+`lerobot-eval` builds the env with `gym.make(gym_id, disable_env_checker=..., **gym_kwargs)`; gym.make takes
+`max_episode_steps` itself (the TimeLimit wrapper that truncates at `episode_length`), and the rest reaches
+`ScoopingEnv.__init__`.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from typing import Any
+
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from ..twin.config import TwinConfig
+from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, OBS_TYPES, STATE_NAMES,
+                        make_env_class, register_gym)
+
+ENV_TYPE = "oneshot_scooping"
+TASK = "Scooping-v0"
+PACKAGE = "oneshot_lerobot.envs"  # importing it registers GYM_ID
+CAMERA = "kinect"
+CAMERA_HEIGHT, CAMERA_WIDTH = 480, 640  # px, the twin's Kinect
+MAX_CONTAINER_SHIFT = 0.1  # m, the env's own bound on the per-episode container displacement
+DEFAULT_CONTAINER_SHIFT = 0.05  # m: evaluation moves each container by up to 5 cm from the demonstrated place
+DEFAULT_CAMERA_EVERY = 3  # env steps per camera frame: 10 Hz of a 30 Hz loop (rendering dominates a CPU step)
+
+register_gym()
+
+
+@EnvConfig.register_subclass(ENV_TYPE)
+@dataclass
+class OneShotScoopingEnv(EnvConfig):
+    """The scooping cell on the MuJoCo twin, the robot holding the scoop.
+
+    Args:
+        episode_length: env steps before the episode is truncated (30 per second).
+        obs_type: "pixels_agent_pos" (state, Kinect RGB and depth) or "state" (the 20-D state only).
+        container_shift: each container moves by up to this much (m, uniform per axis) at every reset.
+        camera_every: the camera renders on every k-th step and repeats its last frame in between.
+        n_balls: steel balls in the source container (None: the twin's default).
+    """
+
+    task: str | None = TASK
+    fps: int = int(CONTROL_RATE)
+    episode_length: int = DEFAULT_MAX_EPISODE_STEPS
+    obs_type: str = "pixels_agent_pos"
+    render_mode: str = "rgb_array"
+    container_shift: float = DEFAULT_CONTAINER_SHIFT
+    camera_every: int = DEFAULT_CAMERA_EVERY
+    n_balls: int | None = None
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(len(ACTION_NAMES),))}
+    )
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            f"pixels/{CAMERA}": f"{OBS_IMAGES}.{CAMERA}",
+        }
+    )
+
+    def __post_init__(self) -> None:
+        if self.obs_type not in OBS_TYPES:
+            raise ValueError(f"--env.obs_type={self.obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
+        if not 0.0 <= self.container_shift <= MAX_CONTAINER_SHIFT:
+            raise ValueError(f"--env.container_shift={self.container_shift}: must be within [0, "
+                             f"{MAX_CONTAINER_SHIFT}] m")
+        if self.episode_length < 1:
+            raise ValueError(f"--env.episode_length={self.episode_length}: must be at least 1 step")
+        if self.camera_every < 1:
+            raise ValueError(f"--env.camera_every={self.camera_every}: must be at least 1 step")
+        if self.n_balls is not None and self.n_balls < 1:
+            raise ValueError(f"--env.n_balls={self.n_balls}: must be at least 1 (or unset for the twin's default)")
+        self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(len(STATE_NAMES),))
+        if self.obs_type == "pixels_agent_pos":
+            self.features[f"pixels/{CAMERA}"] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=(CAMERA_HEIGHT, CAMERA_WIDTH, 3)
+            )
+
+    @property
+    def package_name(self) -> str:
+        return PACKAGE
+
+    @property
+    def gym_id(self) -> str:
+        return GYM_ID
+
+    @property
+    def gym_kwargs(self) -> dict[str, Any]:
+        kwargs: dict[str, Any] = {
+            "obs_type": self.obs_type,
+            "render_mode": self.render_mode,
+            "container_shift": self.container_shift,
+            "max_episode_steps": self.episode_length,  # taken by gym.make: the TimeLimit wrapper
+        }
+        if _env_accepts("camera_every"):
+            kwargs["camera_every"] = self.camera_every
+        if self.n_balls is not None:
+            kwargs["cfg"] = TwinConfig(n_balls=self.n_balls)
+        return kwargs
+
+
+def _env_accepts(name: str) -> bool:
+    """Whether `ScoopingEnv.__init__` takes keyword `name` (builds the env class: called only when making envs)."""
+    return name in inspect.signature(make_env_class().__init__).parameters
