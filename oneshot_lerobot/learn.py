@@ -197,12 +197,23 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
 
         plot_timeline(staging / TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
                       if phases else None)
+        _write_lerobot_files(staging)
         if out.exists():
             shutil.rmtree(out)
         staging.rename(out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return LearnResult(out, inference.skills, truth, report)
+
+
+def _write_lerobot_files(folder: Path) -> None:
+    """LeRobot's side of the policy folder (config.json, model.safetensors, the processor pipelines), written by
+    `OneShotPolicy` itself so the folder loads with `OneShotPolicy.from_pretrained` and runs in `lerobot-eval`.
+    Building the policy also builds its skill runtime: a folder the runtime could not run is refused here."""
+    from .policies.oneshot.configuration_oneshot import OneShotConfig
+    from .policies.oneshot.modeling_oneshot import OneShotPolicy
+
+    OneShotPolicy(OneShotConfig(device="cpu"), policy_folder=folder).save_pretrained(folder)
 
 
 def _container_geometry(db) -> dict:
