@@ -1,0 +1,158 @@
+"""The rollout dataset of an evaluation: every episode as a LeRobot v3.0 episode, one per trial.
+
+Layout (DESIGN.md section 3, "Rollout datasets"): the same observation features the twin produces
+(`observation.state`, `observation.images.kinect` as video, `observation.depth.kinect` lossless as 16-bit PNG, as
+`bags/depth.py` stores it), the `action` actually sent, `next.reward` (g delivered in the step), `next.done`,
+`next.success`, and `skill.index`: the skill active when the action was chosen, an index into the vocabulary stored
+in `meta/eval.json` (-1 = no skill active). Frame t pairs the observation the policy saw with the action it sent
+and the reward, done and success that followed, LeRobot's convention.
+
+Why one small dataset per episode, merged at the end: episodes run in parallel processes, and frames (RGB + depth,
+~1.5 MB each at 640x480) are too big to ship back to one writer. Each worker writes its episode's dataset, and
+`merge_rollouts` joins them in episode order with LeRobot's `aggregate_datasets`, so the result does not depend on
+the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..bags.depth import DepthHistogram, depth_feature, depth_frame_value, write_depth_stats
+
+CAMERA = "kinect"
+RGB_KEY = f"observation.images.{CAMERA}"
+DEPTH_KEY = f"observation.depth.{CAMERA}"
+STATE_KEY = "observation.state"
+SKILL_KEY = "skill.index"
+NO_SKILL = -1
+EVAL_META_FILE = "meta/eval.json"
+DEFAULT_TASK = "scoop steel balls from the source container into the target container"
+DEFAULT_VCODEC = "libsvtav1"
+DEPTH_WRITER_THREADS = 1  # 16-bit PNG encoding of depth beside the rollout
+
+
+def rollout_features(height: int, width: int) -> dict[str, dict]:
+    """The LeRobot features of a rollout episode for a camera of `height` x `width` pixels."""
+    from ..twin.env import ACTION_NAMES, STATE_NAMES
+
+    return {
+        STATE_KEY: {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": list(STATE_NAMES)},
+        RGB_KEY: {"dtype": "video", "shape": (height, width, 3), "names": ["height", "width", "channels"]},
+        DEPTH_KEY: depth_feature(height, width),
+        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        "next.reward": {"dtype": "float32", "shape": (1,), "names": ["delivered_g"]},
+        "next.done": {"dtype": "bool", "shape": (1,), "names": ["done"]},
+        "next.success": {"dtype": "bool", "shape": (1,), "names": ["success"]},
+        SKILL_KEY: {"dtype": "int64", "shape": (1,), "names": ["skill"]},
+    }
+
+
+class RolloutWriter:
+    """Writes one or more episodes into a new LeRobot dataset at `root` (which must not exist)."""
+
+    def __init__(self, root: Path, repo_id: str, fps: int, height: int, width: int, *, task: str = DEFAULT_TASK,
+                 vcodec: str = DEFAULT_VCODEC) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.root = Path(root)
+        self.task = task
+        self.histogram = DepthHistogram()
+        self.frames = 0
+        self.ds = LeRobotDataset.create(repo_id, fps, rollout_features(height, width), root=self.root,
+                                        robot_type="baxter_twin", use_videos=True, vcodec=vcodec,
+                                        streaming_encoding=True, image_writer_threads=DEPTH_WRITER_THREADS)
+
+    def add(self, obs: dict, action: np.ndarray, reward: float, done: bool, success: bool, skill_index: int) -> None:
+        """One frame: the observation the action was chosen from, the action, and what followed it."""
+        from ..bags.episode_writer import _wait_for_encoder  # back-pressure: never let LeRobot drop a frame
+
+        depth = obs["depth"][CAMERA]
+        self.histogram.add(depth)
+        _wait_for_encoder(self.ds)
+        self.ds.add_frame({
+            STATE_KEY: np.asarray(obs["agent_pos"], dtype=np.float32),
+            RGB_KEY: obs["pixels"][CAMERA],
+            DEPTH_KEY: depth_frame_value(depth),
+            "action": np.asarray(action, dtype=np.float32),
+            "next.reward": np.array([reward], dtype=np.float32),
+            "next.done": np.array([bool(done)]),
+            "next.success": np.array([bool(success)]),
+            SKILL_KEY: np.array([int(skill_index)], dtype=np.int64),
+            "task": self.task,
+        })
+        self.frames += 1
+
+    def save_episode(self) -> None:
+        self.ds.save_episode()
+
+    def finalize(self) -> None:
+        """Mandatory: writes the parquet footers (without it the dataset does not load), then true depth stats."""
+        self.ds.finalize()
+        if self.histogram.frames:
+            write_depth_stats(self.root, {DEPTH_KEY: self.histogram})
+
+    def abort(self) -> None:
+        """Stop LeRobot's encoder and image-writer threads so nothing writes into a folder about to be removed."""
+        ds = self.ds
+        encoder = getattr(ds, "_streaming_encoder", None)
+        for call in (getattr(encoder, "cancel_episode", None), getattr(encoder, "close", None)):
+            if call is not None:
+                try:
+                    call()
+                except Exception:  # noqa: BLE001 - best effort while already failing
+                    pass
+        if getattr(ds, "image_writer", None) is not None:
+            try:
+                ds.stop_image_writer()
+            except Exception:  # noqa: BLE001
+                pass
+
+
+def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: Sequence[DepthHistogram],
+                   eval_meta: dict[str, Any]) -> Path:
+    """Join one-episode datasets (in the order given) into the dataset `out`, with exact depth statistics and the
+    evaluation's metadata in `meta/eval.json`. The parts are consumed."""
+    out = Path(out)
+    if len(parts) == 1:
+        Path(parts[0]).rename(out)
+    else:
+        import functools
+        import types
+
+        import tqdm as tqdm_module
+        from lerobot.datasets import aggregate
+
+        saved = aggregate.tqdm
+        aggregate.tqdm = types.SimpleNamespace(tqdm=functools.partial(tqdm_module.tqdm, disable=True))  # no bar per merge
+        try:
+            aggregate.aggregate_datasets([repo_id] * len(parts), repo_id, roots=[Path(p) for p in parts],
+                                         aggr_root=out)
+        finally:
+            aggregate.tqdm = saved
+        for p in parts:
+            shutil.rmtree(p, ignore_errors=True)
+    merged = DepthHistogram()
+    for h in histograms:
+        merged.merge(h)
+    if merged.frames:
+        write_depth_stats(out, {DEPTH_KEY: merged})
+    from .._util import json_default
+
+    (out / EVAL_META_FILE).write_text(json.dumps(eval_meta, indent=1, default=json_default))
+    return out
+
+
+def skill_vocabulary(extra: Sequence[str] = ()) -> list[str]:
+    """The a priori skill library's names (paper section III), then any other name the policy uses, in order."""
+    from ..pik.classifier import SKILLS
+
+    vocab = list(SKILLS)
+    for name in extra:
+        if name and name not in vocab:
+            vocab.append(name)
+    return vocab

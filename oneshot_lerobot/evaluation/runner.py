@@ -1,0 +1,298 @@
+"""Rollouts: each planned episode on a fresh twin with a fresh policy, in parallel worker processes.
+
+Why fresh per episode: an episode's result must be a function of its plan (seed, ball count) and the policy folder
+alone, never of which episodes ran before it in the same process, so that 1 worker and 4 workers give the same
+numbers. Building the env (~1-3 s) and loading the policy (~1 s) are small beside a rollout of hundreds of steps.
+Threads of torch and OpenCV are pinned to one per process for the same reason (and because the workers already
+fill the cores).
+
+The policy is driven exactly as `lerobot-eval` drives one: `preprocess_observation(obs)` (pixels -> float images
+channels-first, agent_pos -> observation.state), plus the depth map as `observation.depth.kinect`, the policy's
+preprocessor, `select_action`, its postprocessor, `.numpy()[0]` -> `env.step`. Anything with `reset()` and
+`select_action(batch)` can be evaluated (`PolicyAdapter`); a policy with a skill runtime also reports the active
+skill per step and, at the end, its per-skill outcomes and F/T mass estimates.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .metrics import EpisodeMetrics, EpisodePlan, MetricsTracker
+from .rollout_dataset import NO_SKILL, RolloutWriter
+from .suite import EvalSuite
+from .video import EpisodeVideo, video_name
+
+WORKER_ENV = {"MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1", "OMP_NUM_THREADS": "1"}
+CAMERA = "kinect"
+
+
+class EvalError(ValueError):
+    """Bad input to `oneshot eval` (not a policy folder, a bad mode, an impossible setting): one line."""
+
+
+class PolicyAdapter:
+    """Drives any policy with `reset()` and `select_action(batch)` the way `lerobot-eval` does, plus depth."""
+
+    def __init__(self, policy: Any, preprocessor: Callable | None = None, postprocessor: Callable | None = None,
+                 *, pass_depth: bool = True) -> None:
+        self.policy = policy
+        self.preprocessor = preprocessor
+        self.postprocessor = postprocessor
+        self.pass_depth = pass_depth
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: dict) -> np.ndarray:
+        import torch
+        from lerobot.envs.utils import preprocess_observation
+
+        batch = preprocess_observation(obs)
+        if self.pass_depth and "depth" in obs and CAMERA in obs["depth"]:
+            batch[f"observation.depth.{CAMERA}"] = torch.from_numpy(np.ascontiguousarray(obs["depth"][CAMERA]))[None]
+        batch["task"] = [""]  # what lerobot-eval adds for an env without a language instruction
+        if self.preprocessor is not None:
+            batch = self.preprocessor(batch)
+        with torch.inference_mode():
+            action = self.policy.select_action(batch)
+        if self.postprocessor is not None:
+            action = self.postprocessor(action)
+        if hasattr(action, "to"):
+            action = action.to("cpu").numpy()
+        action = np.asarray(action, dtype=np.float32)
+        return action[0] if action.ndim == 2 else action
+
+    def runtime(self) -> Any | None:
+        """The policy's skill runtime, if it has one (`policy.runtime` or the first of `policy.runtimes`)."""
+        rt = getattr(self.policy, "runtime", None)
+        if rt is None:
+            rts = getattr(self.policy, "runtimes", None)
+            if rts:
+                rt = rts[0] if isinstance(rts, (list, tuple)) else next(iter(rts.values()), None) \
+                    if isinstance(rts, dict) else None
+        return rt
+
+    def active_skill(self) -> str | None:
+        rt = self.runtime()
+        name = getattr(rt, "active_skill", None) if rt is not None else None
+        return name() if callable(name) else name
+
+    def report(self) -> dict | None:
+        rt = self.runtime()
+        if rt is not None and hasattr(rt, "report"):
+            return rt.report()
+        return None
+
+
+def load_oneshot_policy(path: str, mode: str | None = None) -> PolicyAdapter:
+    """`OneShotPolicy.from_pretrained(path)` with its saved pre/post processors, `mode` overriding the config's."""
+    from ..policies.oneshot.modeling_oneshot import OneShotPolicy  # noqa: F401 - registers the "oneshot" type
+
+    kwargs = {}
+    if mode is not None:
+        from lerobot.configs.policies import PreTrainedConfig
+
+        config = PreTrainedConfig.from_pretrained(path)
+        config.mode = mode
+        kwargs["config"] = config
+    policy = OneShotPolicy.from_pretrained(path, **kwargs)
+    policy.eval()
+    pre, post = _processors(policy, path)
+    return PolicyAdapter(policy, pre, post)
+
+
+def _processors(policy, path: str):
+    """The saved pipelines (as lerobot-eval loads them, on the CPU); the policy's defaults where none were saved."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    overrides = {"device_processor": {"device": "cpu"}, "rename_observations_processor": {"rename_map": {}}}
+    if (Path(path) / "policy_preprocessor.json").is_file():
+        return make_pre_post_processors(policy.config, pretrained_path=path, preprocessor_overrides=overrides)
+    from ..policies.oneshot.processor_oneshot import make_oneshot_pre_post_processors
+
+    return make_oneshot_pre_post_processors(policy.config)
+
+
+@dataclass(frozen=True)
+class EvalSetup:
+    """Everything a worker needs, picklable: the nominal twin, the suite, how to build the policy, where to write."""
+
+    twin_cfg: Any  # TwinConfig with the demo's container positions and camera
+    suite: EvalSuite
+    policy_factory: Callable[[], PolicyAdapter]
+    skill_vocab: tuple[str, ...]
+    repo_id: str
+    task: str
+    parts_dir: str
+    videos_dir: str
+    vcodec: str = "libsvtav1"
+    fps: int = 30
+
+
+@dataclass
+class EpisodeOutcome:
+    metrics: EpisodeMetrics
+    part: str
+    video: str | None
+    histogram: Any
+    frames: int
+    unknown_skills: list[str] = field(default_factory=list)
+
+
+def part_path(setup: EvalSetup, index: int) -> Path:
+    return Path(setup.parts_dir) / f"episode_{index:05d}"
+
+
+def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
+    """One episode: fresh env and policy, every frame into its own one-episode dataset, optionally filmed."""
+    from ..twin.env import make_env
+
+    t0 = time.perf_counter()
+    suite = setup.suite
+    adapter = setup.policy_factory()
+    _pin_threads()
+    env = make_env(setup.twin_cfg.replace(n_balls=plan.n_balls), obs_type="pixels_agent_pos",
+                   container_shift=suite.container_shift_m, max_episode_steps=suite.max_episode_steps,
+                   camera_every=suite.camera_every)
+    writer = None
+    video = EpisodeVideo(Path(setup.videos_dir) / video_name(plan.index), fps=setup.fps) if plan.video else None
+    vocab = {name: i for i, name in enumerate(setup.skill_vocab)}
+    unknown: set[str] = set()
+    try:
+        obs, info = env.reset(seed=plan.seed)
+        adapter.reset()
+        cam = env.sim.cfg.camera
+        writer = RolloutWriter(part_path(setup, plan.index), setup.repo_id, setup.fps, cam.height, cam.width,
+                               task=setup.task, vcodec=setup.vcodec)
+        tracker = MetricsTracker(plan, setup.twin_cfg.source.position, setup.twin_cfg.target.position, env.sim.cfg,
+                                 info)
+        if video is not None:
+            video.add(env.render())
+        while True:
+            action = adapter.act(obs)
+            skill = adapter.active_skill()
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            done = bool(terminated or truncated)
+            if skill is not None and skill not in vocab:
+                unknown.add(skill)
+            writer.add(obs, action, reward, done, bool(info.get("is_success", False)),
+                       vocab.get(skill, NO_SKILL) if skill is not None else NO_SKILL)
+            tracker.step(reward, terminated, truncated, info)
+            if video is not None:
+                video.add(env.render())
+            obs = next_obs
+            if done:
+                break
+        writer.save_episode()
+        writer.finalize()
+        metrics = tracker.finish(adapter.report(), setup.fps)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    finally:
+        if video is not None:
+            video.close()
+        env.close()
+    metrics.wall_s = time.perf_counter() - t0
+    return EpisodeOutcome(metrics, str(part_path(setup, plan.index)), str(video.path) if video else None,
+                          writer.histogram, writer.frames, sorted(unknown))
+
+
+def _pin_threads() -> None:
+    """One thread per process for torch and OpenCV: identical arithmetic whatever the worker count."""
+    if "torch" in sys.modules:
+        import torch
+
+        torch.set_num_threads(1)
+    if "cv2" in sys.modules:
+        import cv2
+
+        cv2.setNumThreads(1)
+
+
+def _worker_init() -> None:
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+    quiet_libraries()
+
+
+def quiet_libraries() -> None:
+    """LeRobot's writers print per-episode progress bars and notices that would bury the evaluation's own bar."""
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", message="Converting input from bool", category=RuntimeWarning)
+    warnings.filterwarnings("ignore", message="The video decoding and encoding capabilities of torchvision")
+    logging.getLogger().setLevel(logging.WARNING)
+    try:
+        import datasets
+
+        datasets.disable_progress_bars()
+    except ImportError:
+        pass
+    try:
+        import av.logging
+
+        av.logging.set_level(av.logging.ERROR)
+    except (ImportError, AttributeError):
+        pass
+
+
+def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, workers: int = 1,
+                 progress: bool = True) -> list[EpisodeOutcome]:
+    """All episodes, merged in episode order; `workers` > 1 runs them in that many spawned processes."""
+    from tqdm import tqdm
+
+    Path(setup.parts_dir).mkdir(parents=True, exist_ok=True)
+    Path(setup.videos_dir).mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=len(plans), desc="eval episodes", unit="ep", disable=not progress, dynamic_ncols=True)
+    outcomes: list[EpisodeOutcome] = []
+
+    def done(outcome: EpisodeOutcome) -> None:
+        outcomes.append(outcome)
+        ok = sum(o.metrics.success for o in outcomes)
+        bar.set_postfix_str(f"success {ok}/{len(outcomes)}")
+        bar.update(1)
+
+    try:
+        if workers <= 1 or len(plans) == 1:
+            _worker_init()
+            for plan in plans:
+                done(run_episode(plan, setup))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+            pool = ProcessPoolExecutor(max_workers=min(workers, len(plans)), mp_context=mp.get_context("spawn"),
+                                       initializer=_worker_init)
+            try:
+                pending = {pool.submit(run_episode, plan, setup) for plan in plans}
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        done(fut.result())
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        bar.close()
+    return sorted(outcomes, key=lambda o: o.metrics.index)
+
+
+def plan_episodes(suite: EvalSuite, videos: int) -> list[EpisodePlan]:
+    """Episode i: seed suite.seed + i, its ball count from that seed alone, filmed if i < videos."""
+    return [EpisodePlan(i, seed, suite.ball_count_for(seed), video=i < videos)
+            for i, seed in enumerate(suite.episode_seeds())]
+
+
+def cleanup(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)

@@ -1,0 +1,61 @@
+"""MP4 videos of evaluation episodes, written frame by frame as the episode runs.
+
+Why streaming: an episode is hundreds of 640x480 frames; encoding as they come keeps memory flat, where
+`lerobot-eval` stacks every frame of an episode first. H.264 (libx264, yuv420p) plays in every browser and viewer;
+PyAV's bundled FFmpeg has it, so no system FFmpeg is needed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+VIDEO_FPS = 30  # the env's control rate: one frame per step
+VIDEO_CODEC = "libx264"
+VIDEO_CRF = "23"  # libx264's default quality
+
+
+class EpisodeVideo:
+    """`add(frame)` RGB uint8 (H, W, 3) frames, then `close()`; odd sizes are cropped to even (yuv420p needs it)."""
+
+    def __init__(self, path: Path, fps: int = VIDEO_FPS) -> None:
+        self.path = Path(path)
+        self.fps = int(fps)
+        self._container = None
+        self._stream = None
+        self.frames = 0
+
+    def add(self, frame: np.ndarray) -> None:
+        import av
+
+        frame = np.ascontiguousarray(frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2, :3])
+        if self._container is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._container = av.open(str(self.path), mode="w")
+            self._stream = self._container.add_stream(VIDEO_CODEC, rate=self.fps)
+            self._stream.width, self._stream.height = frame.shape[1], frame.shape[0]
+            self._stream.pix_fmt = "yuv420p"
+            self._stream.options = {"crf": VIDEO_CRF}
+        for packet in self._stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._container is None:
+            return
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+        self._container = None
+
+    def __enter__(self) -> "EpisodeVideo":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def video_name(episode_index: int) -> str:
+    """`lerobot-eval`'s file naming, so its users find the videos where they expect them."""
+    return f"eval_episode_{episode_index}.mp4"
