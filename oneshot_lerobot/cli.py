@@ -14,6 +14,12 @@ EXIT_USAGE = 2
 REPO_ROOT = Path(__file__).resolve().parents[1]
 TWIN_RECIPE = REPO_ROOT / "datasets" / "recipes" / "twin_kinect.yaml"
 BAG_FORMATS = ("ros1", "mcap", "sqlite3")
+EVAL_SUITES = REPO_ROOT / "eval"
+DEFAULT_EVAL_SUITE = EVAL_SUITES / "default.yaml"
+DEMO_EVAL_SUITE = DEFAULT_EVAL_SUITE
+DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short enough for one command
+DEMO_EVAL_VIDEOS = 2
+POLICY_MODES = ("skills", "replay")
 
 
 class UserError(Exception):
@@ -126,6 +132,31 @@ def cmd_learn(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_suite(args: argparse.Namespace):
+    """The suite file with the command line's overrides; `--episodes 0` is refused like a bad suite."""
+    from .evaluation.suite import load_suite
+
+    if args.episodes is not None and args.episodes < 1:
+        raise UserError(f"--episodes {args.episodes}: run at least 1 episode")
+    if args.seed is not None and args.seed < 0:
+        raise UserError(f"--seed {args.seed}: a seed is 0 or more")
+    return load_suite(args.suite).replace(episodes=args.episodes, seed=args.seed)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("SVT_LOG", "1")
+    from .evaluation import evaluate
+
+    result = evaluate(Path(args.policy), Path(args.out), suite=_eval_suite(args), mode=args.mode,
+                      workers=args.workers, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
+                      progress=not args.quiet)
+    print("\n".join(result.lines()))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
     from .twin.recorder import record_demonstration
@@ -133,7 +164,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    steps = 4
+    steps = 5
     print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
@@ -160,8 +191,23 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"\n[4/{steps}] learning the skill sequence from the demonstration's pixels -> {policy}")
     learned = learn(dataset, policy, overwrite=args.overwrite)
     print("\n".join(learned.lines()))
+
+    from .evaluation import evaluate
+    from .evaluation.suite import load_suite
+
+    evaluation = out_dir / "eval"
+    suite = load_suite(DEMO_EVAL_SUITE).replace(episodes=args.eval_episodes)
+    print(f"\n[5/{steps}] evaluating the learned policy on {suite.episodes} randomized twin episodes "
+          f"({suite.describe()}) -> {evaluation}")
+    evaluated = evaluate(policy, evaluation, suite=suite, overwrite=args.overwrite, progress=not args.quiet,
+                         videos=min(DEMO_EVAL_VIDEOS, suite.episodes))
+    print("\n".join(evaluated.lines()))
+    agg = evaluated.info["aggregated"]
     print(f"\ndone: bag     {bag.resolve()}\n      dataset {dataset.resolve()} "
-          f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}")
+          f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}"
+          f"\n      eval    {evaluation.resolve()}: success {agg['pc_success']:.0f}% of {agg['n_episodes']}, median "
+          f"{agg['median_transferred_g']:.1f} g transferred and {agg['median_spilled_g']:.1f} g spilled; videos in "
+          f"{evaluation.resolve() / 'videos'}, plot {evaluation.resolve() / 'metrics.png'}")
     return 0
 
 
@@ -232,12 +278,39 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing policy folder")
     p.set_defaults(func=cmd_learn)
 
+    p = sub.add_parser("eval", help="evaluate a policy on randomized twin episodes: eval_info.json, videos, plots",
+                       description="Run N episodes of a policy on the twin with the containers moved around where "
+                                   "they stood in the demonstration and the ball count drawn per episode (per the "
+                                   "suite), in parallel worker processes. Writes eval_info.json (lerobot-eval's keys, "
+                                   "pc_success included, plus grams scooped/transferred/spilled, the F/T estimate, "
+                                   "effort, duration, skill outcomes), a LeRobot rollout dataset of every episode, "
+                                   "mp4 videos of the first episodes and metrics.png. Success: at least 40 g in the "
+                                   "target container and at most 10 g spilled (ground truth).")
+    p.add_argument("--policy", required=True, help="policy folder (from `oneshot learn`, e.g. out/demo/policy)")
+    p.add_argument("--out", required=True, help="folder to create for the results, e.g. eval/runs/scoop")
+    p.add_argument("--suite", default=str(DEFAULT_EVAL_SUITE),
+                   help="evaluation suite YAML (default eval/default.yaml; eval/smoke.yaml is tiny)")
+    p.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the suite's)")
+    p.add_argument("--seed", type=int, default=None, help="seed of episode 0; episode i uses seed + i (default: the suite's)")
+    p.add_argument("--mode", choices=POLICY_MODES, default=None,
+                   help="skills: the learned skill sequence; replay: the demonstrated trajectory replayed open loop "
+                        "(the baseline) (default: the policy's config)")
+    p.add_argument("--workers", type=int, default=None, help="episodes run in parallel processes (default min(2, CPUs))")
+    p.add_argument("--videos", type=int, default=2, help="film the first K episodes as mp4 (default 2)")
+    p.add_argument("--repo-id", default=None, help="repo id of the rollout dataset (default local/<out name>-rollouts)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_eval)
+
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "
                                    "LeRobot dataset with the shipped Kinect recipe, learn the skill sequence from its "
-                                   "pixels, and report what each holds.")
+                                   "pixels, evaluate the learned policy on randomized twin episodes, and report what "
+                                   "each holds.")
     p.add_argument("--out", default="out/demo", help="folder for everything the run makes (default out/demo)")
     p.add_argument("--format", choices=BAG_FORMATS, default="ros1", help="bag storage (default ros1)")
+    p.add_argument("--eval-episodes", type=int, default=DEMO_EVAL_EPISODES,
+                   help=f"episodes of the final evaluation (default {DEMO_EVAL_EPISODES}; suite eval/default.yaml)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs of an earlier run")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_twin_options(p)
@@ -261,6 +334,8 @@ def _known_errors() -> tuple[type[BaseException], ...]:
                           ("oneshot_lerobot.bags.align", ("AlignmentError",)),
                           ("oneshot_lerobot.bags.episode_writer", ("ConversionError",)),
                           ("oneshot_lerobot.learn", ("LearnError",)),
+                          ("oneshot_lerobot.evaluation.suite", ("EvalSuiteError",)),
+                          ("oneshot_lerobot.evaluation.runner", ("EvalError",)),
                           ("oneshot_lerobot.pik.infer", ("NoContactError",)),
                           ("oneshot_lerobot.perception.errors", ("PerceptionError", "ObjectDatabaseError"))):
         if module in mods:
