@@ -1,0 +1,1 @@
+"""Tests of the LeRobot env config and lerobot-eval on the twin."""
