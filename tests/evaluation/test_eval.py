@@ -1,0 +1,250 @@
+"""`oneshot eval`: suites and their validation, rollouts on the real twin, the files it writes, bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO_ROOT
+from tests.evaluation import NOMINAL_SOURCE, NOMINAL_TARGET, SMALL_HEIGHT, SMALL_WIDTH, fake_policy_folder, hold_factory
+
+ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
+SCRIPTED_STEPS = 20
+SCRIPTED_EPISODES = 2
+HAVE_POLICY = importlib.util.find_spec("oneshot_lerobot.policies.oneshot.modeling_oneshot") is not None
+
+
+def _run(*args, timeout=600):
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1"}
+    return subprocess.run([*ONESHOT, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO_ROOT, env=env)
+
+
+# ------------------------------------------------------------------------------------------------ suites
+def test_shipped_suites_parse():
+    from oneshot_lerobot.evaluation.suite import DEFAULT_SUITE, load_suite
+
+    default = load_suite(DEFAULT_SUITE)
+    assert default.container_shift_m == 0.05 and default.ball_count == (270, 330) and default.episodes == 20
+    smoke = load_suite(REPO_ROOT / "eval" / "smoke.yaml")
+    assert smoke.name == "smoke" and smoke.ball_count[1] <= 60 and smoke.max_episode_steps <= 60
+    assert default.replace(episodes=3, seed=None).episodes == 3
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("episodes: [1\n", "does not parse at line"),
+    ("- 1\n- 2\n", "expected a mapping"),
+    ("episodez: 3\n", "unknown field(s) episodez"),
+    ("episodes: 0\n", "episodes=0 is out of range"),
+    ("episodes: 2.5\n", "episodes must be a whole number"),
+    ("episodes: true\n", "episodes must be a whole number"),
+    ("seed: -1\n", "seed=-1 is out of range"),
+    ("container_shift_m: 0.2\n", "container_shift_m=0.2 is out of range"),
+    ("container_shift_m: -0.01\n", "container_shift_m=-0.01 is out of range"),
+    ("container_shift_m: five\n", "container_shift_m must be a number"),
+    ("ball_count: [330, 270]\n", "the low end exceeds the high end"),
+    ("ball_count: [0, 10]\n", "ball_count (low)=0 is out of range"),
+    ("ball_count: [1, 2, 3]\n", "ball_count must be [low, high]"),
+    ("max_episode_steps: 0\n", "max_episode_steps=0 is out of range"),
+    ("camera_every: 31\n", "camera_every=31 is out of range"),
+    ("name: 3\n", "name must be a string"),
+])
+def test_bad_suite_one_line(tmp_path, text, fragment):
+    from oneshot_lerobot.evaluation.suite import EvalSuiteError, load_suite
+
+    path = tmp_path / "suite.yaml"
+    path.write_text(text)
+    with pytest.raises(EvalSuiteError) as err:
+        load_suite(path)
+    message = str(err.value)
+    assert fragment in message and str(path) in message and "\n" not in message
+
+
+def test_episode_plans_are_a_function_of_the_seed():
+    from oneshot_lerobot.evaluation.runner import plan_episodes
+    from oneshot_lerobot.evaluation.suite import EvalSuite
+
+    suite = EvalSuite(episodes=50, seed=11).validate()
+    plans = plan_episodes(suite, videos=3)
+    assert [p.seed for p in plans] == list(range(11, 61))
+    assert all(270 <= p.n_balls <= 330 for p in plans) and len({p.n_balls for p in plans}) > 10
+    assert [p.video for p in plans[:4]] == [True, True, True, False]
+    later = plan_episodes(suite.replace(seed=20, episodes=5), videos=0)  # episode seed 20 is the same episode
+    assert later[0].n_balls == plans[9].n_balls
+
+
+# ------------------------------------------------------------------------------------------------ scripted rollouts
+@pytest.fixture(scope="module")
+def scripted_runs(tmp_path_factory):
+    """The same two tiny episodes evaluated with 1 and with 2 worker processes (a scripted policy: hold still)."""
+    from oneshot_lerobot.evaluation import evaluate
+    from oneshot_lerobot.evaluation.suite import EvalSuite
+
+    root = tmp_path_factory.mktemp("eval")
+    policy = fake_policy_folder(root / "policy")
+    suite = EvalSuite(name="tiny", episodes=SCRIPTED_EPISODES, seed=3, container_shift_m=0.02, ball_count=(25, 35),
+                      max_episode_steps=SCRIPTED_STEPS, camera_every=2).validate()
+    runs = {}
+    for workers in (1, 2):
+        out = root / f"w{workers}"
+        runs[workers] = evaluate(policy, out, suite=suite, workers=workers, videos=1, progress=False,
+                                 policy_factory=hold_factory)
+    return runs
+
+
+def test_eval_info_has_lerobot_keys_and_task_metrics(scripted_runs):
+    result = scripted_runs[2]
+    info = json.loads((result.out / "eval_info.json").read_text())
+    assert {"per_episode", "aggregated", "per_task", "per_group", "overall", "video_paths"} <= set(info)
+    assert info["aggregated"]["pc_success"] == 0.0 and info["overall"]["pc_success"] == 0.0
+    assert info["overall"]["n_episodes"] == SCRIPTED_EPISODES
+    assert info["per_task"][0]["metrics"]["successes"] == [False] * SCRIPTED_EPISODES
+    for i, ep in enumerate(info["per_episode"]):
+        assert {"episode_ix", "sum_reward", "max_reward", "success", "seed"} <= set(ep)
+        assert ep["episode_ix"] == i and ep["seed"] == 3 + i and 25 <= ep["n_balls"] <= 35
+        assert ep["steps"] == SCRIPTED_STEPS and ep["truncated"] and not ep["terminated"]
+        assert ep["initial_source_g"] > 50 and ep["transferred_g"] == 0.0 and ep["spilled_g"] == 0.0
+        assert ep["effort_j"] is not None and ep["effort_j"] >= 0 and ep["duration_s"] > 0.5
+        assert ep["skills"] == [] and ep["skill_timed_out"] is False
+        for name, nominal in (("source", NOMINAL_SOURCE), ("target", NOMINAL_TARGET)):
+            shift = np.array(ep["container_shift_m"][name])
+            assert np.all(np.abs(shift) <= 0.02 + 1e-9) and np.abs(shift).max() > 0
+            assert np.allclose(np.array(ep[f"{name}_xy_m"]) - nominal, shift)
+    assert info["oneshot"]["nominal_source_xy_m"] == list(NOMINAL_SOURCE)
+    assert "40 g" in info["oneshot"]["success_definition"] and "10 g" in info["oneshot"]["success_definition"]
+    assert any("success rate 0.0%" in line for line in result.lines())
+
+
+def test_result_does_not_depend_on_the_worker_count(scripted_runs):
+    import pandas as pd
+
+    def episodes(result):
+        return [{k: v for k, v in ep.items() if k not in ("video_path", "wall_s")} for ep in result.info["per_episode"]]
+
+    assert episodes(scripted_runs[1]) == episodes(scripted_runs[2])
+    tables = [pd.read_parquet(r.out / "rollouts" / "data" / "chunk-000" / "file-000.parquet") for r in
+              (scripted_runs[1], scripted_runs[2])]
+    for key in ("observation.state", "action", "next.reward", "episode_index"):
+        assert np.array_equal(np.stack(tables[0][key].to_numpy()), np.stack(tables[1][key].to_numpy())), key
+
+
+def test_rollout_dataset_loads_with_the_declared_features(scripted_runs):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from oneshot_lerobot.bags.depth import depth_to_mm
+    from oneshot_lerobot.twin.env import ACTION_NAMES, STATE_NAMES
+
+    result = scripted_runs[2]
+    roll = result.info["oneshot"]["rollouts"]
+    ds = LeRobotDataset(roll["repo_id"], root=result.out / roll["root"], video_backend="pyav")
+    assert ds.num_episodes == SCRIPTED_EPISODES and ds.num_frames == SCRIPTED_EPISODES * SCRIPTED_STEPS
+    f = ds.meta.features
+    assert f["observation.state"]["names"] == list(STATE_NAMES) and f["action"]["names"] == list(ACTION_NAMES)
+    assert f["observation.images.kinect"]["dtype"] == "video"
+    assert f["observation.depth.kinect"]["dtype"] == "image" and f["observation.depth.kinect"]["info"]["unit"] == "mm"
+    assert {"next.reward", "next.done", "next.success", "skill.index"} <= set(f)
+    last = ds[SCRIPTED_STEPS - 1]
+    assert bool(last["next.done"]) and not bool(ds[0]["next.done"]) and int(last["episode_index"]) == 0
+    assert int(ds[SCRIPTED_STEPS]["episode_index"]) == 1
+    assert tuple(last["observation.images.kinect"].shape) == (3, SMALL_HEIGHT, SMALL_WIDTH)
+    depth = depth_to_mm(last["observation.depth.kinect"])
+    assert depth.shape == (SMALL_HEIGHT, SMALL_WIDTH) and depth.max() > 400  # mm: the table is ~0.8 m away
+    assert int(last["skill.index"]) == -1  # the scripted policy has no skill runtime
+    meta = json.loads((result.out / roll["root"] / "meta" / "eval.json").read_text())
+    assert meta["skill_vocabulary"][:1] == ["approach"] and "pour_custom" in meta["skill_vocabulary"]
+    assert [e["trial"] for e in meta["episodes"]] == list(range(SCRIPTED_EPISODES))
+    assert {"seed", "container_shift_m", "n_balls", "policy", "mode", "transferred_g", "spilled_g",
+            "effort_j"} <= set(meta["episodes"][0])
+    stats = json.loads((result.out / roll["root"] / "meta" / "stats.json").read_text())
+    assert stats["observation.depth.kinect"]["max"][0][0][0] > 400  # exact mm statistics, not 8-bit ones
+
+
+def test_video_and_plot(scripted_runs):
+    import av
+
+    result = scripted_runs[2]
+    videos = sorted((result.out / "videos").iterdir())
+    assert [v.name for v in videos] == ["eval_episode_0.mp4"]
+    assert result.info["video_paths"] == [str(videos[0].resolve())]
+    with av.open(str(videos[0])) as container:
+        frames = [f for f in container.decode(video=0)]
+        assert container.streams.video[0].average_rate == 30
+    assert len(frames) == SCRIPTED_STEPS + 1 and frames[0].width == SMALL_WIDTH
+    png = (result.out / "metrics.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert not [p for p in result.out.parent.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+# ------------------------------------------------------------------------------------------------ CLI, bad input
+@pytest.mark.parametrize("extra, fragment", [
+    (["--episodes", "0"], "--episodes 0: run at least 1 episode"),
+    (["--suite", "SUITE_BAD_YAML"], "does not parse"),
+    (["--suite", "SUITE_OUT_OF_RANGE"], "container_shift_m=0.5 is out of range"),
+    (["--suite", "eval/nope.yaml"], "does not exist"),
+    (["--policy", "NOT_A_POLICY"], "is not a policy folder"),
+    (["--policy", "MISSING"], "does not exist"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, extra, fragment):
+    (tmp_path / "bad.yaml").write_text("episodes: [2\n")
+    (tmp_path / "range.yaml").write_text("container_shift_m: 0.5\n")
+    (tmp_path / "notpolicy").mkdir()
+    (tmp_path / "notpolicy" / "readme.txt").write_text("hello")
+    subst = {"SUITE_BAD_YAML": str(tmp_path / "bad.yaml"), "SUITE_OUT_OF_RANGE": str(tmp_path / "range.yaml"),
+             "NOT_A_POLICY": str(tmp_path / "notpolicy"), "MISSING": str(tmp_path / "missing")}
+    args = {"--policy": str(tmp_path / "notpolicy"), "--out": str(tmp_path / "out")}
+    extra = [subst.get(a, a) for a in extra]
+    for key in list(args):
+        if key in extra:
+            args.pop(key)
+    argv = [a for kv in args.items() for a in kv] + extra
+    proc = _run("eval", *argv, "--quiet", timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_existing_out_refused(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    proc = _run("eval", "--policy", str(tmp_path), "--out", str(out), "--quiet", timeout=120)
+    assert proc.returncode == 2 and "--overwrite" in proc.stderr and "Traceback" not in proc.stderr
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+# ------------------------------------------------------------------------------------------------ the learned policy
+@pytest.fixture(scope="session")
+def learned(tmp_path_factory) -> Path:
+    from tests.policies import learned_policy_folder
+
+    return learned_policy_folder(tmp_path_factory)
+
+
+@pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy (policies/oneshot/modeling_oneshot.py) is not there yet")
+def test_cli_eval_of_the_learned_policy(learned, tmp_path):
+    """`oneshot eval` end to end on one tiny episode of the policy learned from a twin demo (the smoke suite)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = tmp_path / "run"
+    proc = _run("eval", "--policy", str(learned), "--suite", "eval/smoke.yaml", "--episodes", "1", "--videos", "1",
+                "--workers", "1", "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "success rate" in proc.stdout and "eval_info.json" in proc.stdout
+    info = json.loads((out / "eval_info.json").read_text())
+    assert info["aggregated"]["pc_success"] in (0.0, 100.0) and info["oneshot"]["mode"] == "skills"
+    ep = info["per_episode"][0]
+    assert ep["skills"] and {"skill", "outcome"} <= set(ep["skills"][0])
+    assert (out / "videos" / "eval_episode_0.mp4").is_file() and (out / "metrics.png").is_file()
+    ds = LeRobotDataset("local/run-rollouts", root=out / "rollouts", video_backend="pyav")
+    assert ds.num_episodes == 1
+    vocab = json.loads((out / "rollouts" / "meta" / "eval.json").read_text())["skill_vocabulary"]
+    skills = {vocab[int(ds[i]["skill.index"])] for i in range(0, ds.num_frames, 5) if int(ds[i]["skill.index"]) >= 0}
+    assert "perceive" in skills
