@@ -336,10 +336,11 @@ def _known_errors() -> tuple[type[BaseException], ...]:
                           ("oneshot_lerobot.learn", ("LearnError",)),
                           ("oneshot_lerobot.evaluation.suite", ("EvalSuiteError",)),
                           ("oneshot_lerobot.evaluation.runner", ("EvalError",)),
+                          ("oneshot_lerobot.policies.oneshot.modeling_oneshot", ("PolicyFolderError",)),
                           ("oneshot_lerobot.pik.infer", ("NoContactError",)),
                           ("oneshot_lerobot.perception.errors", ("PerceptionError", "ObjectDatabaseError"))):
         if module in mods:
-            errors.extend(getattr(mods[module], n) for n in names)
+            errors.extend(getattr(mods[module], n) for n in names if hasattr(mods[module], n))
     return tuple(errors)
 
 
