@@ -24,8 +24,9 @@ MAX_SETPOINT_SPEED = 0.6  # m/s, the set-point never runs faster than this
 MAX_SETPOINT_ANGULAR_SPEED = 4.0  # rad/s
 
 # eq. 3 gains (per axis): operational-space stiffness and damping ratio
-IMPEDANCE_KP_POS = 400.0  # 1/s^2 (acceleration per metre of error, the OSC form)
-IMPEDANCE_KP_ROT = 250.0  # 1/s^2
+IMPEDANCE_KP_POS = 1500.0  # 1/s^2 (acceleration per metre of error, the OSC form): stiff enough to drag
+# a scoop through a steel-ball bed and to track a pour (400 left 8-12 mm and 8 deg behind in the bed)
+IMPEDANCE_KP_ROT = 800.0  # 1/s^2
 IMPEDANCE_DAMPING_RATIO = 1.0
 NULLSPACE_KP = 20.0  # 1/s^2 towards the posture
 NULLSPACE_DAMPING_RATIO = 1.0

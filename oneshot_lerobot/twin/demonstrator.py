@@ -32,6 +32,10 @@ PLUNGE_DEPTH_ALONG_NOSE = 0.05  # m travelled along the nose line into the bed  
 DRAG_END_PITCH = -0.25  # rad, nose up at the end of the drag so the balls stay in
 CARRY_PITCH = -0.12  # rad, held slightly nose up while carrying
 LIFT_CLEARANCE = 0.09  # TCP above the rim while carrying
+POUR_CLEARANCE = 0.07  # TCP above the goal container's rim when pouring
+POUR_BACKSET = 0.04  # m the TCP stays behind the goal container's centre when pouring: balls leave the lip moving
+# forward and land ~0.1 m ahead of it, so a person pours from the near side (poured from the centre, they cleared
+# the far wall and rolled off the table)
 UNSCOOP_PITCH = 1.25  # rad nose down to pour
 PHASE_DURATIONS = {  # s at speed factor 1
     "idle": 0.4,
@@ -175,7 +179,7 @@ def make_demo_plan(cfg: TwinConfig, seed: int, *, tremor: bool = True, entry_pit
     poised = KeyPose(tuple(float(v) for v in poised_at), yaw, entry_pitch)
     dragged = KeyPose(jitter((entry_x + DRAG_DISTANCE, src.position[1], drag_end_z)), yaw, pitch_jitter(DRAG_END_PITCH))
     lifted = KeyPose(jitter((dragged.position[0], src.position[1], rim_z + LIFT_CLEARANCE)), yaw, pitch_jitter(CARRY_PITCH))
-    over_goal = KeyPose(jitter((tgt.position[0] - 0.01, tgt.position[1], rim_z + LIFT_CLEARANCE)), yaw,
+    over_goal = KeyPose(jitter((tgt.position[0] - POUR_BACKSET, tgt.position[1], rim_z + POUR_CLEARANCE)), yaw,
                         pitch_jitter(CARRY_PITCH))
     poured = KeyPose(over_goal.position, yaw, pitch_jitter(UNSCOOP_PITCH))
     back = KeyPose(over_goal.position, yaw, 0.0)

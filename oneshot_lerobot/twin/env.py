@@ -11,6 +11,16 @@ Observation (dict, LeRobot's gym keys so `lerobot-eval` maps them):
                wrist wrench in the sensor frame (N, N m);
   "pixels": {"kinect": uint8 (H, W, 3)} and "depth": {"kinect": uint16 (H, W), mm} when obs_type includes pixels.
 Ground truth (masses, poses, contacts, phase) is only in `info["ground_truth"]`, never in the observation.
+`info["metrics"]` holds the effort so far (mechanical work of the arm's joints, sum of |tau q_dot| dt, J) and the
+episode time (s).
+
+An episode terminates when the delivery has settled (at least SUCCESS_MIN_TRANSFER in the target, the scoop empty
+and no ball in flight for SETTLED_TIME): nothing can change after that. It is truncated at `max_episode_steps`.
+`info["is_success"]` (and `info["final_info"]["is_success"]` at the end, which `lerobot-eval` reads) is computed
+from ground truth: at least SUCCESS_MIN_TRANSFER in the target container and at most SUCCESS_MAX_SPILL spilled.
+
+`camera_every=k` renders the camera on every k-th step only and repeats the last frame in between, as a camera
+slower than the control loop would (rendering is most of a step's cost on a CPU).
 """
 
 from __future__ import annotations
@@ -37,6 +47,8 @@ OBS_TYPES = ("state", "pixels_agent_pos")
 SUCCESS_MIN_TRANSFER = 0.040  # kg in the target container
 SUCCESS_MAX_SPILL = 0.010  # kg outside every container
 DEFAULT_MAX_EPISODE_STEPS = 450  # 15 s at 30 Hz
+SETTLED_TIME = 0.5  # s: a delivery counts as settled when the scoop is empty and no ball flies for this long
+MAX_CAMERA_EVERY = 30  # env steps between camera frames, at most (1 s at 30 Hz)
 
 
 def start_pose(cfg: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -83,11 +95,19 @@ def _build_env_class():
 
         def __init__(self, cfg: TwinConfig | None = None, *, obs_type: str = "pixels_agent_pos",
                      render_mode: str | None = "rgb_array", container_shift: float = 0.0,
-                     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS) -> None:
+                     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS, camera_every: int = 1) -> None:
             if obs_type not in OBS_TYPES:
                 raise ValueError(f"obs_type={obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
             if container_shift < 0 or container_shift > 0.1:
                 raise ValueError(f"container_shift={container_shift}: must be within [0, 0.1] m")
+            if not 1 <= int(camera_every) <= MAX_CAMERA_EVERY:
+                raise ValueError(f"camera_every={camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
+            if int(max_episode_steps) < 1:
+                raise ValueError(f"max_episode_steps={max_episode_steps}: must be at least 1")
+            self.camera_every = int(camera_every)
+            self._frames = None
+            self._effort = 0.0
+            self._settled_steps = 0
             base = (cfg or TwinConfig()).replace(operator="robot")
             self.base_cfg = base
             self.obs_type = obs_type
@@ -131,6 +151,10 @@ def _build_env_class():
             self._substep_index = 0
             self._steps = 0
             self._last_target_mass = 0.0
+            self._frames = None
+            self._effort = 0.0
+            self._settled_steps = 0
+            self._start_time = self.sim.time
             return self._observation(), self._info()
 
         def step(self, action):
@@ -142,12 +166,15 @@ def _build_env_class():
             reward = (masses.target - self._last_target_mass) * 1000.0  # g delivered this step
             self._last_target_mass = masses.target
             success = masses.target >= SUCCESS_MIN_TRANSFER and masses.spilled <= SUCCESS_MAX_SPILL
-            truncated = self._steps >= self.max_episode_steps
+            quiet = masses.scoop < 0.5 * self.base_cfg.ball_mass and masses.in_flight == 0.0
+            self._settled_steps = self._settled_steps + 1 if (quiet and masses.target >= SUCCESS_MIN_TRANSFER) else 0
+            terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
+            truncated = self._steps >= self.max_episode_steps and not terminated
             info = self._info(masses)
             info["is_success"] = bool(success)
-            if truncated:
+            if terminated or truncated:
                 info["final_info"] = {"is_success": bool(success)}
-            return self._observation(), float(reward), False, truncated, info
+            return self._observation(), float(reward), terminated, truncated, info
 
         def advance(self, duration: float) -> int:
             """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
@@ -158,9 +185,13 @@ def _build_env_class():
             start = self._substep_index
             stop = int(round((start * dt + duration) / dt))
             model, data, arm = sim.model, sim.data, self.arm
+            ctrl, qvel = arm.torque_slice, sim.index.arm_dof
+            work = 0.0
             for _ in range(stop - start):
                 arm.physics_step()
                 mujoco.mj_step(model, data)
+                work += float(np.abs(data.ctrl[ctrl] * data.qvel[qvel]).sum())
+            self._effort += work * dt
             self._substep_index = stop
             return stop - start
 
@@ -179,7 +210,9 @@ def _build_env_class():
         def _observation(self) -> dict:
             obs = {"agent_pos": self.state_vector()}
             if self.obs_type == "pixels_agent_pos":
-                rgb, depth = self.sim.render_rgbd()
+                if self._frames is None or self._steps % self.camera_every == 0:
+                    self._frames = self.sim.render_rgbd()
+                rgb, depth = self._frames
                 obs["pixels"] = {"kinect": rgb}
                 obs["depth"] = {"kinect": depth}
             return obs
@@ -188,7 +221,8 @@ def _build_env_class():
             gt = self.sim.ground_truth()
             if masses is not None:
                 gt["mass"] = masses.as_dict()
-            return {"ground_truth": gt, "is_success": False}
+            metrics = {"effort_j": self._effort, "time_s": self.sim.time - getattr(self, "_start_time", self.sim.time)}
+            return {"ground_truth": gt, "metrics": metrics, "is_success": False}
 
     _ScoopingEnv.__name__ = "ScoopingEnv"
     _ScoopingEnv.__qualname__ = "ScoopingEnv"

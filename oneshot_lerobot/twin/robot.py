@@ -49,6 +49,7 @@ class ArmDriver:
         self._zero6 = np.zeros(6)
         acts = np.asarray(ix.arm_actuators)
         self._actuators = slice(int(acts[0]), int(acts[0]) + len(acts)) if np.array_equal(acts, np.arange(acts[0], acts[0] + len(acts))) else acts
+        self.torque_slice = self._actuators  # where the arm's joint torques are in data.ctrl (for effort)
 
     def plan_start(self, pos: np.ndarray, quat: np.ndarray,
                    via: list[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
