@@ -15,7 +15,6 @@ exists whenever the config class does; `package_name` names this package too, fo
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,8 +23,8 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from ..twin.config import TwinConfig
-from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, OBS_TYPES, STATE_NAMES,
-                        make_env_class, register_gym)
+from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, MAX_CAMERA_EVERY, OBS_TYPES,
+                        STATE_NAMES, register_gym)
 
 ENV_TYPE = "oneshot_scooping"
 TASK = "Scooping-v0"
@@ -77,10 +76,12 @@ class OneShotScoopingEnv(EnvConfig):
         if not 0.0 <= self.container_shift <= MAX_CONTAINER_SHIFT:
             raise ValueError(f"--env.container_shift={self.container_shift}: must be within [0, "
                              f"{MAX_CONTAINER_SHIFT}] m")
-        if self.episode_length < 1:
-            raise ValueError(f"--env.episode_length={self.episode_length}: must be at least 1 step")
-        if self.camera_every < 1:
-            raise ValueError(f"--env.camera_every={self.camera_every}: must be at least 1 step")
+        if not 1 <= self.episode_length <= DEFAULT_MAX_EPISODE_STEPS:
+            # gym.make keeps max_episode_steps for its TimeLimit wrapper, so the twin keeps its own default limit
+            raise ValueError(f"--env.episode_length={self.episode_length}: must be within [1, "
+                             f"{DEFAULT_MAX_EPISODE_STEPS}] steps (the twin truncates its episodes there)")
+        if not 1 <= self.camera_every <= MAX_CAMERA_EVERY:
+            raise ValueError(f"--env.camera_every={self.camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
         if self.n_balls is not None and self.n_balls < 1:
             raise ValueError(f"--env.n_balls={self.n_balls}: must be at least 1 (or unset for the twin's default)")
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(len(STATE_NAMES),))
@@ -103,15 +104,9 @@ class OneShotScoopingEnv(EnvConfig):
             "obs_type": self.obs_type,
             "render_mode": self.render_mode,
             "container_shift": self.container_shift,
+            "camera_every": self.camera_every,
             "max_episode_steps": self.episode_length,  # taken by gym.make: the TimeLimit wrapper
         }
-        if _env_accepts("camera_every"):
-            kwargs["camera_every"] = self.camera_every
         if self.n_balls is not None:
             kwargs["cfg"] = TwinConfig(n_balls=self.n_balls)
         return kwargs
-
-
-def _env_accepts(name: str) -> bool:
-    """Whether `ScoopingEnv.__init__` takes keyword `name` (builds the env class: called only when making envs)."""
-    return name in inspect.signature(make_env_class().__init__).parameters

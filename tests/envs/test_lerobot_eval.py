@@ -37,7 +37,9 @@ def _lerobot_eval(policy: Path, out: Path, *extra: str) -> subprocess.CompletedP
     ({"container_shift": 0.2}, "container_shift"),
     ({"container_shift": -0.01}, "container_shift"),
     ({"episode_length": 0}, "episode_length"),
+    ({"episode_length": 451}, "episode_length"),
     ({"camera_every": 0}, "camera_every"),
+    ({"camera_every": 31}, "camera_every"),
     ({"obs_type": "video"}, "obs_type"),
     ({"n_balls": 0}, "n_balls"),
 ])
@@ -76,8 +78,7 @@ def test_lerobot_make_env_passes_the_settings():
         assert vec.call("_max_episode_steps")[0] == 5  # what lerobot-eval's rollout loop reads
         twin = vec.envs[0].unwrapped
         assert twin.container_shift == 0.03 and twin.base_cfg.n_balls == 10 and twin.obs_type == "state"
-        if hasattr(twin, "camera_every"):
-            assert twin.camera_every == 2
+        assert twin.camera_every == 2
         obs, _ = vec.reset(seed=0)
         assert obs["agent_pos"].shape == (1, 20)
     finally:
