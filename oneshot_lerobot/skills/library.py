@@ -157,7 +157,7 @@ class Skill:
     def pose_reached(self, ctx: SkillContext, error: np.ndarray) -> bool:
         g = ctx.gains
         return (self.t >= self.duration and float(np.linalg.norm(error[:3])) <= g.POSITION_TOLERANCE
-                and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE)
+                and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE and ctx.payload.settled)
 
     def goal_reached(self, ctx: SkillContext, state, error: np.ndarray) -> bool:
         """s*: by default the demonstrated end pose, re-targeted."""
@@ -299,6 +299,13 @@ class Scoop(Skill):
             return np.zeros(6)
         return np.concatenate([ctx.gains.SCOOP_PUSH_FORCE * direction / n, np.zeros(3)])
 
+    def goal_reached(self, ctx, state, error) -> bool:
+        """The drag has run its course and the tool is where it ended, within twice the pose tolerance (the bed
+        holds a scoop back; what matters is that it went through, not the last millimetre)."""
+        g = ctx.gains
+        return (self.t >= self.duration and float(np.linalg.norm(error[:3])) <= 2 * g.POSITION_TOLERANCE
+                and float(np.linalg.norm(error[3:])) <= 2 * g.ROTATION_TOLERANCE)
+
     def goal_description(self, ctx) -> str:
         return "drag through the bed completed"
 
@@ -328,7 +335,7 @@ class Unscoop(Skill):
     def step(self, ctx, state):
         g = ctx.gains
         mass = ctx.payload.mass
-        self.empty_for = self.empty_for + ctx.dt if mass <= g.EMPTY_MAX_MASS else 0.0
+        self.empty_for = self.empty_for + ctx.dt if (mass <= g.EMPTY_MAX_MASS and ctx.payload.settled) else 0.0
         if self.empty_for >= g.EMPTY_HOLD_TIME:
             self.emptied = True
         at_peak = self.u >= self.peak

@@ -21,6 +21,9 @@ from .poses import from_xyzw, quat_mul, quat_to_matrix, yaw_of, yaw_quat
 GRAVITY = 9.81  # m/s^2
 FT_FILTER_TIME = 0.1  # s, first-order low-pass on the F/T force before the payload is read from it
 MIN_CONFIDENCE = 0.05  # a marker observation below this confidence is not used for re-targeting
+STILL_SPEED = 0.02  # m/s: below this TCP speed (and STILL_ANGULAR_SPEED) the F/T reads weight, not inertia
+STILL_ANGULAR_SPEED = 0.2  # rad/s
+SETTLE_TIME = 0.15  # s the tool must be still before its payload reading counts
 
 
 @dataclass
@@ -44,6 +47,7 @@ class PayloadSensor:
     """Payload mass (kg) from the wrist F/T, tared on the empty scoop."""
 
     def __init__(self, control_period: float) -> None:
+        self.dt = control_period
         self.alpha = control_period / (FT_FILTER_TIME + control_period)
         self.reset()
 
@@ -52,6 +56,8 @@ class PayloadSensor:
         self.tare: np.ndarray | None = None
         self.force_world = np.zeros(3)
         self._started = False
+        self._last_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.still_for = 0.0
 
     def update(self, state: RobotState) -> None:
         f = quat_to_matrix(state.quat) @ state.wrench[:3]
@@ -59,6 +65,17 @@ class PayloadSensor:
             self.force_world += self.alpha * (f - self.force_world)
         else:
             self.force_world, self._started = f, True
+        if self._last_pose is not None:
+            speed = float(np.linalg.norm(state.pos - self._last_pose[0])) / self.dt
+            turn = 2.0 * math.acos(min(abs(float(state.quat @ self._last_pose[1])), 1.0)) / self.dt
+            still = speed < STILL_SPEED and turn < STILL_ANGULAR_SPEED
+            self.still_for = self.still_for + self.dt if still else 0.0
+        self._last_pose = (state.pos.copy(), state.quat.copy())
+
+    @property
+    def settled(self) -> bool:
+        """The tool has been still long enough for the reading to be its weight."""
+        return self.still_for >= SETTLE_TIME
 
     def add_tare_sample(self) -> None:
         self._tare_samples.append(self.force_world.copy())
@@ -75,8 +92,9 @@ class PayloadSensor:
 
     @property
     def contact_force(self) -> np.ndarray:
-        """World force on the tool beyond its tared weight (N): what pushes back at it."""
-        return np.zeros(3) if self.tare is None else self.force_world - self.tare
+        """The external force (world, N) on the tool beyond its tared weight: what pushes back at it. The sensor
+        reads the support the wrist gives, so a surface pushing the tool up by N lowers the reading by N."""
+        return np.zeros(3) if self.tare is None else self.tare - self.force_world
 
 
 @dataclass

@@ -49,6 +49,9 @@ SPHERE_STACKS_FAST = 6
 # collision bitmasks: balls collide with everything solid; solid props collide with balls only
 BALL_GROUP = 1
 PROP_GROUP = 2
+TOOL_GROUP = 4  # the scoop's bowl: it touches balls, the table and the containers (not itself or the arm)
+HANDLE_GROUP = PROP_GROUP  # the handle touches balls only: at the end of the drag this scoop's flat handle would
+# cross the source's back wall (a known limit of the twin's scoop geometry, see the README)
 
 COLORS = {
     "table": (0.62, 0.52, 0.40, 1.0),
@@ -128,7 +131,8 @@ def _build(cfg: TwinConfig):
     hx, hy = cfg.table_size[0] / 2.0, cfg.table_size[1] / 2.0
     world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, TABLE_THICKNESS / 2.0],
                    pos=[0.0, 0.0, -TABLE_THICKNESS / 2.0], material="table_mat",
-                   contype=PROP_GROUP, conaffinity=BALL_GROUP, friction=[cfg.physics.wall_friction, 0.005, 0.0001])
+                   contype=PROP_GROUP, conaffinity=BALL_GROUP | TOOL_GROUP,
+                   friction=[cfg.physics.wall_friction, 0.005, 0.0001])
     markers: list[MarkerPlacement] = []
     markers.append(_add_container(spec, "source", cfg.source, SOURCE_MARKER_ID, cfg))
     markers.append(_add_container(spec, "target", cfg.target, TARGET_MARKER_ID, cfg))
@@ -278,7 +282,8 @@ def _add_container(spec, name: str, box: ContainerConfig, marker_id: int, cfg: T
     lx, ly, lz = box.inner_size
     w = box.wall
     body = spec.worldbody.add_body(name=name, mocap=True, pos=[box.position[0], box.position[1], w])
-    common = dict(type=mujoco.mjtGeom.mjGEOM_BOX, material=f"{name}_mat", contype=PROP_GROUP, conaffinity=BALL_GROUP,
+    common = dict(type=mujoco.mjtGeom.mjGEOM_BOX, material=f"{name}_mat", contype=PROP_GROUP,
+                  conaffinity=BALL_GROUP | TOOL_GROUP,
                   friction=[cfg.physics.wall_friction, 0.005, 0.0001], solref=list(BALL_CONTACT_SOLREF))
     body.add_geom(name=f"{name}_floor", size=[lx / 2 + w, ly / 2 + w, w / 2], pos=[0, 0, -w / 2], **common)
     for sx in (-1, 1):
@@ -353,7 +358,7 @@ def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> 
     body = parent.add_body(name="scoop", pos=pos, quat=quat, gravcomp=1.0 if cfg.operator == "human" else 0.0)
     body.add_site(name="ft_site", size=[0.006, 0.006, 0.006], rgba=[0.1, 0.1, 0.1, 1])
     body.add_site(name="scoop_tcp", pos=list(geo.tcp), size=[0.004, 0.004, 0.004], rgba=[1, 0, 0, 0])
-    common = dict(type=mujoco.mjtGeom.mjGEOM_BOX, material="scoop_mat", contype=PROP_GROUP, conaffinity=BALL_GROUP,
+    common = dict(type=mujoco.mjtGeom.mjGEOM_BOX, material="scoop_mat", contype=TOOL_GROUP, conaffinity=BALL_GROUP,
                   friction=[cfg.physics.wall_friction, 0.005, 0.0001], solref=list(BALL_CONTACT_SOLREF))
     # geoms get their mass from density so the bowl's share of sc.mass sits where the metal is
     parts = [
@@ -370,7 +375,7 @@ def _add_scoop(spec, parent, pos, quat, cfg: TwinConfig, geo: ScoopGeometry) -> 
     for name, size, p in parts:
         body.add_geom(name=name, size=list(size), pos=list(np.asarray(p, dtype=float)), density=density, **common)
     body.add_geom(name="scoop_handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[0, 0, 0, *geo.handle_end],
-                  size=[HANDLE_RADIUS, 0, 0], material="scoop_mat", contype=PROP_GROUP, conaffinity=BALL_GROUP,
+                  size=[HANDLE_RADIUS, 0, 0], material="scoop_mat", contype=HANDLE_GROUP, conaffinity=BALL_GROUP,
                   density=density)
     r = sc.handle_rise
     along = SCOOP_MARKER_ALONG_HANDLE * geo.handle_end
