@@ -152,7 +152,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     result = evaluate(Path(args.policy), Path(args.out), suite=_eval_suite(args), mode=args.mode,
                       workers=args.workers, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
-                      progress=not args.quiet)
+                      progress=not args.quiet, rollouts=not args.no_rollouts)
     print("\n".join(result.lines()))
     return 0
 
@@ -298,6 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="episodes run in parallel processes (default min(2, CPUs))")
     p.add_argument("--videos", type=int, default=2, help="film the first K episodes as mp4 (default 2)")
     p.add_argument("--repo-id", default=None, help="repo id of the rollout dataset (default local/<out name>-rollouts)")
+    p.add_argument("--no-rollouts", action="store_true",
+                   help="skip the rollout dataset (metrics, videos and plot only; faster)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)

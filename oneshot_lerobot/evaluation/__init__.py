@@ -136,10 +136,11 @@ RUNTIME_PHASES = ("perceive", "replay", "done")  # what a skill runtime reports 
 
 def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = None, mode: str | None = None,
              workers: int | None = None, videos: int = DEFAULT_VIDEOS, overwrite: bool = False,
-             repo_id: str | None = None, progress: bool = True,
+             repo_id: str | None = None, progress: bool = True, rollouts: bool = True,
              policy_factory: Callable[[], Any] | None = None) -> EvalResult:
     """Run the evaluation and write its outputs into `out`. `policy_factory` (picklable, no arguments, returns a
-    `runner.PolicyAdapter`) replaces the OneShotPolicy loader, e.g. to evaluate a scripted policy."""
+    `runner.PolicyAdapter`) replaces the OneShotPolicy loader, e.g. to evaluate a scripted policy. `rollouts=False`
+    skips the rollout dataset (metrics, videos and plot only: what a benchmark needs, ~2x faster on 2 cores)."""
     import functools
 
     from .. import __version__
@@ -182,7 +183,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     try:
         setup = EvalSetup(twin_cfg=twin, suite=suite, policy_factory=policy_factory, skill_vocab=vocab,
                           repo_id=repo_id, task=task, parts_dir=str(staging / PARTS_DIR),
-                          videos_dir=str(staging / VIDEOS_DIR))
+                          videos_dir=str(staging / VIDEOS_DIR), rollouts=rollouts)
         outcomes = run_episodes(plans, setup, workers=workers, progress=progress)
         final_videos = [str(out.resolve() / VIDEOS_DIR / Path(o.video).name) for o in outcomes if o.video]
         provenance = {
@@ -196,7 +197,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
             "nominal_source_xy_m": list(twin.source.position),
             "nominal_target_xy_m": list(twin.target.position),
             "camera": {"width": twin.camera.width, "height": twin.camera.height},
-            "rollouts": {"root": ROLLOUTS_DIR, "repo_id": repo_id},
+            "rollouts": {"root": ROLLOUTS_DIR, "repo_id": repo_id} if rollouts else None,
         }
         info = eval_info([o.metrics for o in outcomes], final_videos, time.perf_counter() - t0, provenance)
         eval_meta = {
@@ -213,10 +214,11 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
                           "policy": provenance["policy"], "mode": effective_mode, "frames": o.frames}
                          for i, (o, e) in enumerate(zip(outcomes, info["per_episode"]))],
         }
-        merge_rollouts([Path(o.part) for o in outcomes], staging / ROLLOUTS_DIR, repo_id,
-                       [o.histogram for o in outcomes], eval_meta)
+        if rollouts:
+            merge_rollouts([Path(o.part) for o in outcomes], staging / ROLLOUTS_DIR, repo_id,
+                           [o.histogram for o in outcomes], eval_meta)
+            info["oneshot"]["eval_meta"] = f"{ROLLOUTS_DIR}/{EVAL_META_FILE}"
         shutil.rmtree(staging / PARTS_DIR, ignore_errors=True)
-        info["oneshot"]["eval_meta"] = f"{ROLLOUTS_DIR}/{EVAL_META_FILE}"
         from .._util import json_default
 
         (staging / EVAL_INFO_FILE).write_text(json.dumps(info, indent=2, default=json_default))

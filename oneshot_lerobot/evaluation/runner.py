@@ -96,6 +96,9 @@ def load_oneshot_policy(path: str, mode: str | None = None) -> PolicyAdapter:
     """`OneShotPolicy.from_pretrained(path)` with its saved pre/post processors, `mode` overriding the config's."""
     from ..policies.oneshot.modeling_oneshot import OneShotPolicy  # noqa: F401 - registers the "oneshot" type
 
+    import contextlib
+    import io
+
     kwargs = {}
     if mode is not None:
         from lerobot.configs.policies import PreTrainedConfig
@@ -103,7 +106,8 @@ def load_oneshot_policy(path: str, mode: str | None = None) -> PolicyAdapter:
         config = PreTrainedConfig.from_pretrained(path)
         config.mode = mode
         kwargs["config"] = config
-    policy = OneShotPolicy.from_pretrained(path, **kwargs)
+    with contextlib.redirect_stdout(io.StringIO()):  # LeRobot prints "Loading weights from local directory"
+        policy = OneShotPolicy.from_pretrained(path, **kwargs)
     policy.eval()
     pre, post = _processors(policy, path)
     return PolicyAdapter(policy, pre, post)
@@ -135,12 +139,13 @@ class EvalSetup:
     videos_dir: str
     vcodec: str = "libsvtav1"
     fps: int = 30
+    rollouts: bool = True  # write every frame into the rollout dataset (off: metrics only, for benchmarks)
 
 
 @dataclass
 class EpisodeOutcome:
     metrics: EpisodeMetrics
-    part: str
+    part: str | None  # its one-episode dataset (None when rollouts are off)
     video: str | None
     histogram: Any
     frames: int
@@ -170,8 +175,9 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
         obs, info = env.reset(seed=plan.seed)
         adapter.reset()
         cam = env.sim.cfg.camera
-        writer = RolloutWriter(part_path(setup, plan.index), setup.repo_id, setup.fps, cam.height, cam.width,
-                               task=setup.task, vcodec=setup.vcodec)
+        if setup.rollouts:
+            writer = RolloutWriter(part_path(setup, plan.index), setup.repo_id, setup.fps, cam.height, cam.width,
+                                   task=setup.task, vcodec=setup.vcodec)
         tracker = MetricsTracker(plan, setup.twin_cfg.source.position, setup.twin_cfg.target.position, env.sim.cfg,
                                  info)
         if video is not None:
@@ -183,16 +189,18 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
             done = bool(terminated or truncated)
             if skill is not None and skill not in vocab:
                 unknown.add(skill)
-            writer.add(obs, action, reward, done, bool(info.get("is_success", False)),
-                       vocab.get(skill, NO_SKILL) if skill is not None else NO_SKILL)
+            if writer is not None:
+                writer.add(obs, action, reward, done, bool(info.get("is_success", False)),
+                           vocab.get(skill, NO_SKILL) if skill is not None else NO_SKILL)
             tracker.step(reward, terminated, truncated, info)
             if video is not None:
                 video.add(env.render())
             obs = next_obs
             if done:
                 break
-        writer.save_episode()
-        writer.finalize()
+        if writer is not None:
+            writer.save_episode()
+            writer.finalize()
         metrics = tracker.finish(adapter.report(), setup.fps)
     except BaseException:
         if writer is not None:
@@ -203,8 +211,9 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
             video.close()
         env.close()
     metrics.wall_s = time.perf_counter() - t0
-    return EpisodeOutcome(metrics, str(part_path(setup, plan.index)), str(video.path) if video else None,
-                          writer.histogram, writer.frames, sorted(unknown))
+    return EpisodeOutcome(metrics, str(part_path(setup, plan.index)) if writer is not None else None,
+                          str(video.path) if video else None, writer.histogram if writer is not None else None,
+                          metrics.steps, sorted(unknown))
 
 
 def _pin_threads() -> None:
@@ -236,8 +245,11 @@ def quiet_libraries() -> None:
     logging.getLogger().setLevel(logging.WARNING)
     try:
         import datasets
+        import lerobot.utils.utils as lerobot_utils
 
         datasets.disable_progress_bars()
+        # LeRobot's SuppressProgressBars turns datasets' bars back on when it exits: keep them off
+        lerobot_utils.enable_progress_bar = _no_op
     except ImportError:
         pass
     try:
@@ -246,6 +258,10 @@ def quiet_libraries() -> None:
         av.logging.set_level(av.logging.ERROR)
     except (ImportError, AttributeError):
         pass
+
+
+def _no_op() -> None:
+    pass
 
 
 def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, workers: int = 1,

@@ -29,6 +29,8 @@ class EpisodeVideo:
     def add(self, frame: np.ndarray) -> None:
         import av
 
+        if self._container is None:
+            _quiet_ffmpeg()
         frame = np.ascontiguousarray(frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2, :3])
         if self._container is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -44,6 +46,7 @@ class EpisodeVideo:
     def close(self) -> None:
         if self._container is None:
             return
+        _quiet_ffmpeg()
         for packet in self._stream.encode():
             self._container.mux(packet)
         self._container.close()
@@ -54,6 +57,13 @@ class EpisodeVideo:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _quiet_ffmpeg() -> None:
+    """FFmpeg's own logging, which LeRobot's encoder restores (libx264 prints a page of statistics on close)."""
+    import av.logging
+
+    av.logging.set_level(av.logging.ERROR)
 
 
 def video_name(episode_index: int) -> str:
