@@ -23,6 +23,8 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 from ..twin.config import TwinConfig
+
+MAX_EPISODE_LENGTH = 1800  # env steps: one minute at 30 Hz
 from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, MAX_CAMERA_EVERY, OBS_TYPES,
                         STATE_NAMES, register_gym)
 
@@ -76,10 +78,9 @@ class OneShotScoopingEnv(EnvConfig):
         if not 0.0 <= self.container_shift <= MAX_CONTAINER_SHIFT:
             raise ValueError(f"--env.container_shift={self.container_shift}: must be within [0, "
                              f"{MAX_CONTAINER_SHIFT}] m")
-        if not 1 <= self.episode_length <= DEFAULT_MAX_EPISODE_STEPS:
-            # gym.make keeps max_episode_steps for its TimeLimit wrapper, so the twin keeps its own default limit
+        if not 1 <= self.episode_length <= MAX_EPISODE_LENGTH:
             raise ValueError(f"--env.episode_length={self.episode_length}: must be within [1, "
-                             f"{DEFAULT_MAX_EPISODE_STEPS}] steps (the twin truncates its episodes there)")
+                             f"{MAX_EPISODE_LENGTH}] steps (30 per second)")
         if not 1 <= self.camera_every <= MAX_CAMERA_EVERY:
             raise ValueError(f"--env.camera_every={self.camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
         if self.n_balls is not None and self.n_balls < 1:

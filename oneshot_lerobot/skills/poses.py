@@ -87,7 +87,7 @@ def smooth_trajectory(pos: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, n
     window = min(SMOOTHING_WINDOW, n if n % 2 else n - 1)
     if window <= SMOOTHING_ORDER + 1:
         return pos, quats
-    from scipy.signal import savgol_filter
+    from scipy.signal import savgol_filter  # imported when the runtime is built (SkillRuntime), not mid-episode
 
     p = savgol_filter(pos, window, SMOOTHING_ORDER, axis=0, mode="interp")
     q = savgol_filter(quats, window, SMOOTHING_ORDER, axis=0, mode="interp")

@@ -69,6 +69,8 @@ class SkillRuntime:
         self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
         self.demo_tool = np.asarray(tracked["tool"], dtype=float)
+        import scipy.signal  # noqa: F401  (path smoothing at each skill's start: a first import costs ~0.5 s)
+
         self.reset()
 
     # ------------------------------------------------------------------ construction

@@ -169,7 +169,7 @@ def _build_env_class():
             quiet = masses.scoop < 0.5 * self.base_cfg.ball_mass and masses.in_flight == 0.0
             self._settled_steps = self._settled_steps + 1 if (quiet and masses.target >= SUCCESS_MIN_TRANSFER) else 0
             terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
-            truncated = self._steps >= self.max_episode_steps and not terminated
+            truncated = self._steps >= self._step_limit() and not terminated
             info = self._info(masses)
             info["is_success"] = bool(success)
             if terminated or truncated:
@@ -202,6 +202,14 @@ def _build_env_class():
             self.sim.close()
 
         # ------------------------------------------------------------- helpers
+        def _step_limit(self) -> int:
+            """`gym.make(..., max_episode_steps=N)` keeps N for its TimeLimit wrapper and never passes it here: the
+            registered spec's limit wins so both truncate at the same step."""
+            spec = getattr(self, "spec", None)
+            if spec is not None and spec.max_episode_steps:
+                return int(spec.max_episode_steps)
+            return self.max_episode_steps
+
         def state_vector(self) -> np.ndarray:
             q, _, _ = self.sim.joint_state()
             pos, quat = self.sim.tcp_pose()
