@@ -8,4 +8,4 @@ seed: 1000
 container_shift_m: 0.05   # m, per axis, each container (at most 0.10)
 ball_count: [270, 330]    # inclusive range, drawn per episode
 max_episode_steps: 450    # 30 Hz steps: 15 s
-camera_every: 1           # the camera renders every k-th step, the image is held between (1..30)
+camera_every: 3           # the camera renders every k-th step (10 Hz), the image is held between (1..30)

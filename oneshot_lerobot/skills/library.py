@@ -42,8 +42,8 @@ class SkillGains:
     SETTLE_TIMEOUT: float = 1.5  # s allowed after the demonstrated duration before a skill times out
     BLEND_TIME: float = 0.4  # s over which a skill's start offset (where the last one ended) is blended out
     SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
-    SCOOP_TIME_SCALE: float = 1.0  # the scoop's duration relative to the demonstration
-    SCOOP_PUSH_FORCE: float = 6.0  # N, F_d along the scoop's motion while it moves through the bed
+    SCOOP_TIME_SCALE: float = 1.5  # the robot drags slower than the person did: the balls have time to flow in
+    SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
     UNSCOOP_TIME_SCALE: float = 1.6  # a robot pours slower than the person did: balls leave the lip, not fly off
     FILLED_MIN_MASS: float = 0.010  # kg: s* "filled" holds above this payload
     EMPTY_MAX_MASS: float = 0.004  # kg: s* "empty" holds below this payload (about one ball)
