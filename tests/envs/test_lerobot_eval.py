@@ -37,7 +37,7 @@ def _lerobot_eval(policy: Path, out: Path, *extra: str) -> subprocess.CompletedP
     ({"container_shift": 0.2}, "container_shift"),
     ({"container_shift": -0.01}, "container_shift"),
     ({"episode_length": 0}, "episode_length"),
-    ({"episode_length": 451}, "episode_length"),
+    ({"episode_length": 1801}, "episode_length"),
     ({"camera_every": 0}, "camera_every"),
     ({"camera_every": 31}, "camera_every"),
     ({"obs_type": "video"}, "obs_type"),
