@@ -114,7 +114,12 @@ class MarkerPoseEstimator:
         import cv2
 
         gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
-        corners, ids, _ = self.detector.detectMarkers(gray)
+        try:
+            corners, ids, _ = self.detector.detectMarkers(gray)
+        except cv2.error:
+            # OpenCV's CONTOUR refinement asserts on a degenerate candidate a few pixels wide instead of skipping it;
+            # markers that small give no usable pose anyway, so the frame counts as one with no marker read
+            return []
         if ids is None:
             return []
         return [MarkerDetection(int(i), c.reshape(4, 2).astype(float)) for i, c in zip(ids.ravel(), corners)]
