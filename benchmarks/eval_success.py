@@ -84,9 +84,9 @@ def table(results: dict) -> str:
         ("median effort (J)", "median_effort_j", "{:.1f}", ""),
         ("median duration (s)", "median_duration_s", "{:.1f}", ""),
         ("episodes with a skill timeout", "n_skill_timeouts", "{:d}", ""),
-        ("wall time per episode (s)", "eval_ep_s", "{:.1f}", ""),
+        ("wall time / episode (s, all workers)", "eval_ep_s", "{:.1f}", ""),
     ]
-    header = f"{'':<32}{'learned (skills)':>18}{'replay baseline':>18}{'goal':>20}"
+    header = f"{'':<36}{'learned (skills)':>18}{'replay baseline':>18}{'goal':>20}"
     lines = [header, "-" * len(header)]
     for label, key, fmt, goal in rows:
         cells = []
@@ -96,7 +96,7 @@ def table(results: dict) -> str:
                 cells.append(fmt.format(v) if v == v else "-")  # NaN -> "-"
             except (TypeError, ValueError):
                 cells.append("-")
-        lines.append(f"{label:<32}{cells[0]:>18}{cells[1]:>18}{goal:>20}")
+        lines.append(f"{label:<36}{cells[0]:>18}{cells[1]:>18}{goal:>20}")
     return "\n".join(lines)
 
 
