@@ -32,6 +32,7 @@ from .video import EpisodeVideo, video_name
 
 WORKER_ENV = {"MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1", "OMP_NUM_THREADS": "1"}
 CAMERA = "kinect"
+WORKER_STOP_S = 10.0  # s a stopped worker gets to exit before it is killed
 
 
 class EvalError(ValueError):
@@ -297,11 +298,28 @@ def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, workers: int
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in finished:
                         done(fut.result())
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+            except BaseException:
+                _stop_pool(pool)
+                raise
+            pool.shutdown(wait=True)
     finally:
         bar.close()
     return sorted(outcomes, key=lambda o: o.metrics.index)
+
+
+def _stop_pool(pool) -> None:
+    """After a failure or Ctrl-C: stop the workers now (episodes already queued to them would otherwise run to
+    their end) and wait until they are gone, so none writes into the staging folder the caller then removes."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown() forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in processes:
+        proc.join(timeout=WORKER_STOP_S)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=WORKER_STOP_S)
 
 
 def plan_episodes(suite: EvalSuite, videos: int) -> list[EpisodePlan]:

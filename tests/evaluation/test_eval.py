@@ -248,3 +248,39 @@ def test_cli_eval_of_the_learned_policy(learned, tmp_path):
     vocab = json.loads((out / "rollouts" / "meta" / "eval.json").read_text())["skill_vocabulary"]
     skills = {vocab[int(ds[i]["skill.index"])] for i in range(0, ds.num_frames, 5) if int(ds[i]["skill.index"]) >= 0}
     assert "perceive" in skills
+
+
+def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) during parallel rollouts: the workers stop at
+    once, the staging folder goes, nothing is left at --out."""
+    import signal
+    import time
+
+    policy = fake_policy_folder(tmp_path / "policy")
+    code = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from oneshot_lerobot.evaluation import evaluate\n"
+        "from oneshot_lerobot.evaluation.suite import EvalSuite\n"
+        "from tests.evaluation import hold_factory\n"
+        "suite = EvalSuite(episodes=6, seed=1, ball_count=(20, 20), max_episode_steps=2000).validate()\n"
+        "try:\n"
+        f"    evaluate(Path({str(policy)!r}), Path({str(tmp_path / 'out')!r}), suite=suite, workers=2, videos=0,\n"
+        "             progress=False, policy_factory=hold_factory)\n"
+        "except KeyboardInterrupt:\n"
+        "    sys.exit(130)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO_ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((tmp_path).glob(".out.partial-*/_episodes/episode_*")):
+        time.sleep(0.2)
+    assert list(tmp_path.glob(".out.partial-*/_episodes/episode_*")), "the rollouts never started"
+    time.sleep(1.0)
+    t0 = time.time()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert time.time() - t0 < 20  # s: the workers were stopped, not waited for
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy"]
