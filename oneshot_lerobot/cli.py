@@ -161,6 +161,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
     from .twin.recorder import record_demonstration
 
+    if args.eval_episodes < 1:
+        raise UserError(f"--eval-episodes {args.eval_episodes}: evaluate at least 1 episode")
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")

@@ -163,6 +163,14 @@ def summary_lines(info: dict[str, Any], out: Path | None = None) -> list[str]:
     return lines
 
 
+LEGEND_HEADROOM = 1.35  # y range above the tallest bar or threshold, so the legend does not cover bars
+
+
+def _headroom(ax, series, threshold: float) -> None:
+    values = [v for arr in series for v in np.asarray(arr, dtype=float) if np.isfinite(v)]
+    ax.set_ylim(0.0, LEGEND_HEADROOM * max([threshold, *values]))
+
+
 def plot_metrics(path: Path, info: dict[str, Any]) -> Path:
     """Per-episode bars: transferred and spilled g with the success thresholds, effort, duration; failures hatched."""
     import matplotlib
@@ -188,13 +196,16 @@ def plot_metrics(path: Path, info: dict[str, Any]) -> Path:
     if np.isfinite(ft).any():
         ax.plot(x, ft, "k_", ms=14, mew=2, label="F/T estimate")
     ax.set_ylabel("transferred (g)")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"{info['oneshot'].get('policy')} (mode {info['oneshot'].get('mode')}): success "
+    _headroom(ax, [col("transferred_g"), ft], lo * G_PER_KG)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
+    policy = Path(str(info["oneshot"].get("policy")))
+    ax.set_title(f"{policy.parent.name}/{policy.name} (mode {info['oneshot'].get('mode')}): success "
                  f"{info['aggregated']['pc_success']:.0f}% of {len(eps)} (hatched = failed)", fontsize=10)
     ax = axes[1]
     ax.bar(x, col("spilled_g"), color="#C44E52", hatch=hatch, edgecolor="white")
     ax.axhline(hi * G_PER_KG, color="#C44E52", ls="--", lw=1.2, label=f"<= {hi * G_PER_KG:g} g to succeed")
     ax.set_ylabel("spilled (g)")
+    _headroom(ax, [col("spilled_g")], hi * G_PER_KG)
     ax.legend(loc="upper right", fontsize=8)
     axes[2].bar(x, col("effort_j"), color="#8172B3", hatch=hatch, edgecolor="white")
     axes[2].set_ylabel("effort (J)")
