@@ -44,6 +44,7 @@ MAX_PLANE_RMS_MM = 4.0  # a plane fit worse than this is not the marker's face
 PNP_ONLY_FACTOR = 0.35
 # confidence factors, each 1 where the estimate is as good as it gets on the twin and falling where errors grow
 SIZE_FULL_PX, SIZE_SCALE_PX = 5.0, 8.0  # c_size = 1 - exp(-((side - 5) / 8)^2): 0.32 at 10 px, 0.63 at 13, 0.95 at 19
+MIN_MARKER_SIDE_PX = SIZE_FULL_PX + 1.0  # a quad smaller than this has confidence ~0: not counted as a detection
 VIEW_FULL_DEG, VIEW_ZERO_DEG = 55.0, 80.0  # c_view falls linearly from 1 to 0 between these viewing angles
 REPROJ_FREE_PX, REPROJ_SCALE_PX = 0.5, 1.0  # c_reproj = exp(-(max(err - 0.5, 0) / 1.0)^2)
 PLANE_RMS_SCALE_MM = 2.0  # c_plane = exp(-(rms / 2 mm)^2)
@@ -122,7 +123,12 @@ class MarkerPoseEstimator:
             return []
         if ids is None:
             return []
-        return [MarkerDetection(int(i), c.reshape(4, 2).astype(float)) for i, c in zip(ids.ravel(), corners)]
+        out = []
+        for i, c in zip(ids.ravel(), corners):
+            quad = c.reshape(4, 2).astype(float)
+            if float(np.mean(np.linalg.norm(quad - np.roll(quad, 1, axis=0), axis=1))) >= MIN_MARKER_SIDE_PX:
+                out.append(MarkerDetection(int(i), quad))
+        return out
 
     def estimate(self, rgb: np.ndarray, depth_mm: np.ndarray | None = None,
                  detections: list[MarkerDetection] | None = None) -> dict[str, ObjectObservation]:
