@@ -69,7 +69,8 @@ class EpisodeMetrics:
             d[f"{key}_g"] = round(d[f"{key}_kg"] * G_PER_KG, 3)
         if self.ft_estimate:
             d["ft_estimate_g"] = {k.replace("_kg", "_g"): round(v * G_PER_KG, 3)
-                                  for k, v in self.ft_estimate.items() if isinstance(v, (int, float))}
+                                  for k, v in self.ft_estimate.items()
+                                  if isinstance(v, (int, float)) and not isinstance(v, bool)}
         return d
 
     def skill_outcomes(self) -> str:

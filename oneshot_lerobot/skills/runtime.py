@@ -195,19 +195,25 @@ class SkillRuntime:
                 "perception": [] if self.world is None else [o.as_dict() for o in self.world.objects.values()],
                 "all_goals_reached": bool(skills) and all(e["outcome"] == GOAL for e in skills)}
 
-    def _ft_estimate(self) -> dict[str, float | None]:
+    def _ft_estimate(self) -> dict:
         """Scooped = payload when the tool came out of the source (end of retract); delivered = what left the scoop
         over the goal (end of transport minus end of unscoop); lost = scooped minus end of transport."""
         by = {}
         for name, mass in self.payload_log:
             by.setdefault(name, mass)
         scooped, carried, left = by.get("retract"), by.get("transport"), by.get("unscoop")
+        provisional = False
+        if left is None and carried is not None and self.active_skill == "unscoop" and self.payload.settled:
+            # the episode ended mid-pour (e.g. the env saw the delivery settle): what the still scoop holds now
+            left, provisional = self.payload.mass, True
         out: dict[str, float | None] = {"scooped_kg": scooped, "delivered_kg": None, "lost_kg": None}
         if carried is not None and left is not None:
             out["delivered_kg"] = max(carried - left, 0.0)
         if scooped is not None and carried is not None:
             out["lost_kg"] = max(scooped - carried, 0.0)
-        return {k: None if v is None else round(float(v), 5) for k, v in out.items()}
+        rounded: dict = {k: None if v is None else round(float(v), 5) for k, v in out.items()}
+        rounded["delivered_provisional"] = provisional
+        return rounded
 
 
 def _action(pos: np.ndarray, quat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
