@@ -42,7 +42,7 @@ class PolicyFolderFiles:
     REQUIRED = (SKILL_SEQUENCE, OBJECTS, CAMERA, TRACKED_POSES)
 
 
-class RuntimeError_(ValueError):
+class SkillRuntimeError(ValueError):
     """A policy folder the runtime cannot run (missing or malformed files): one line, what and where."""
 
 
@@ -52,7 +52,7 @@ class SkillRuntime:
         if mode not in MODES:
             raise ValueError(f"mode={mode!r}: choose one of {', '.join(MODES)}")
         if sequence.get("format") != SEQUENCE_FORMAT:
-            raise RuntimeError_(f"{source}: skill sequence format {sequence.get('format')!r} is not "
+            raise SkillRuntimeError(f"{source}: skill sequence format {sequence.get('format')!r} is not "
                                 f"{SEQUENCE_FORMAT!r}: re-run `oneshot learn` with this version")
         self.mode = mode
         self.sequence = sequence
@@ -64,7 +64,7 @@ class SkillRuntime:
         references = {s.get("reference_object") for s in sequence.get("skills", []) if s.get("reference_object")}
         missing = sorted(r for r in references if r not in demo_objects)
         if missing:
-            raise RuntimeError_(f"{source}: the skill sequence refers to {missing[0]!r}, which has no demonstrated "
+            raise SkillRuntimeError(f"{source}: the skill sequence refers to {missing[0]!r}, which has no demonstrated "
                                 f"poses in {PolicyFolderFiles.TRACKED_POSES}: re-run `oneshot learn`")
         self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
@@ -79,16 +79,16 @@ class SkillRuntime:
         folder = Path(folder)
         missing = [f for f in PolicyFolderFiles.REQUIRED if not (folder / f).is_file()]
         if missing:
-            raise RuntimeError_(f"{folder}: policy folder lacks {', '.join(missing)}: re-run `oneshot learn` to write it")
+            raise SkillRuntimeError(f"{folder}: policy folder lacks {', '.join(missing)}: re-run `oneshot learn` to write it")
         try:
             sequence = json.loads((folder / PolicyFolderFiles.SKILL_SEQUENCE).read_text())
             camera = json.loads((folder / PolicyFolderFiles.CAMERA).read_text())
         except json.JSONDecodeError as exc:
-            raise RuntimeError_(f"{folder}: unreadable JSON ({exc}): re-run `oneshot learn`") from None
+            raise SkillRuntimeError(f"{folder}: unreadable JSON ({exc}): re-run `oneshot learn`") from None
         with np.load(folder / PolicyFolderFiles.TRACKED_POSES) as z:
             tracked = {k: z[k] for k in z.files}
         if "tool" not in tracked:
-            raise RuntimeError_(f"{folder / PolicyFolderFiles.TRACKED_POSES}: no 'tool' trajectory: re-run `oneshot learn`")
+            raise SkillRuntimeError(f"{folder / PolicyFolderFiles.TRACKED_POSES}: no 'tool' trajectory: re-run `oneshot learn`")
         return cls(sequence, folder / PolicyFolderFiles.OBJECTS, camera, tracked, mode=mode, gains=gains,
                    source=str(folder))
 
@@ -226,7 +226,7 @@ def _bridge(poses: np.ndarray) -> np.ndarray:
     poses = np.array(poses, dtype=float)
     valid = np.all(np.isfinite(poses), axis=1)
     if not valid.any():
-        raise RuntimeError_("the demonstrated tool trajectory has no valid pose")
+        raise SkillRuntimeError("the demonstrated tool trajectory has no valid pose")
     last = poses[np.argmax(valid)]
     for i in range(len(poses)):
         if valid[i]:
