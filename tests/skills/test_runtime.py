@@ -1,0 +1,72 @@
+"""`SkillRuntime` on a learned policy folder: the perceive phase, the replay baseline, the report, and folders it
+must refuse."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from tests.policies import learned_policy_folder
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    return learned_policy_folder(tmp_path_factory)
+
+
+def _state(pos, quat) -> np.ndarray:
+    v = np.zeros(20)
+    v[7:10], v[10:14] = pos, quat
+    v[14:17] = [0.0, 0.0, 1.8]  # the empty scoop's weight, as the wrist reads it level
+    return v
+
+
+def test_replay_plays_the_demonstrated_trajectory_open_loop(folder):
+    from oneshot_lerobot.skills.runtime import SkillRuntime
+
+    rt = SkillRuntime.from_folder(folder, mode="replay")
+    tool = np.load(folder / "tracked_poses.npz")["tool"]
+    k = int(np.flatnonzero(np.all(np.isfinite(tool), axis=1))[5])
+    actions = [rt.act(_state([0, 0, 0.2], [1, 0, 0, 0])) for _ in range(k + 1)]
+    assert not rt.needs_image and rt.active_skill == "replay"
+    assert actions[k][:3] == pytest.approx(tool[k, :3], abs=1e-6)
+    assert abs(abs(float(actions[k][3:7] @ tool[k, [6, 3, 4, 5]])) - 1.0) < 1e-6  # same rotation (w x y z)
+    assert np.all(actions[k][7:] == 0)
+
+
+def test_skills_mode_looks_first_then_runs_the_sequence(folder):
+    from oneshot_lerobot.skills.runtime import PERCEIVE_STEPS, SkillRuntime
+
+    rt = SkillRuntime.from_folder(folder)
+    state = _state([-0.1, 0.0, 0.22], [1, 0, 0, 0])
+    for _ in range(PERCEIVE_STEPS):
+        assert rt.needs_image and rt.active_skill == "perceive"
+        hold = rt.act(state, None, None)  # no image: the objects stay where the demonstration had them
+        assert hold[:3] == pytest.approx(state[7:10])
+    sequence = json.loads((folder / "skill_sequence.json").read_text())
+    assert rt.active_skill == sequence["skills"][0]["skill"]
+    report = rt.report()
+    assert [s["skill"] for s in report["skills"]] == [s["skill"] for s in sequence["skills"]]
+    assert report["skills"][0]["outcome"] == "running" and report["skills"][1]["outcome"] == "pending"
+    assert {p["source"] for p in report["perception"]} == {"demonstration"}
+
+
+def test_folders_the_runtime_cannot_run_are_refused_with_the_file_named(folder, tmp_path):
+    from oneshot_lerobot.skills.runtime import SkillRuntime, SkillRuntimeError
+
+    broken = tmp_path / "p"
+    shutil.copytree(folder, broken)
+    (broken / "camera.json").unlink()
+    with pytest.raises(SkillRuntimeError, match="lacks camera.json"):
+        SkillRuntime.from_folder(broken)
+    shutil.copy(folder / "camera.json", broken / "camera.json")
+    seq = json.loads((broken / "skill_sequence.json").read_text())
+    seq["format"] = "oneshot-lerobot skill sequence v0"
+    (broken / "skill_sequence.json").write_text(json.dumps(seq))
+    with pytest.raises(SkillRuntimeError, match="re-run `oneshot learn`"):
+        SkillRuntime.from_folder(broken)
+    with pytest.raises(ValueError, match="mode='dance'"):
+        SkillRuntime.from_folder(folder, mode="dance")
