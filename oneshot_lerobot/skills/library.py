@@ -328,6 +328,7 @@ class Unscoop(Skill):
         self.held = 0.0
         self.empty_for = 0.0
         self.emptied = False
+        self.still_mass: float | None = None  # the payload while the tilt was last held
 
     def progress(self, ctx, state) -> float:
         return self.u
@@ -341,6 +342,7 @@ class Unscoop(Skill):
         at_peak = self.u >= self.peak
         if at_peak and not self.emptied and self.held < g.POUR_HOLD_TIMEOUT:
             self.held += ctx.dt  # hold the tilt: the balls are still leaving
+            self.still_mass = mass  # the pose is held: the (filtered) reading is the payload
         else:
             self.u = min(self.u + (len(self.path_pos) - 1) * ctx.dt / self.duration, len(self.path_pos) - 1.0)
         return super().step(ctx, state)

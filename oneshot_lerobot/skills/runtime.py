@@ -203,9 +203,10 @@ class SkillRuntime:
             by.setdefault(name, mass)
         scooped, carried, left = by.get("retract"), by.get("transport"), by.get("unscoop")
         provisional = False
-        if left is None and carried is not None and self.active_skill == "unscoop" and self.payload.settled:
-            # the episode ended mid-pour (e.g. the env saw the delivery settle): what the still scoop holds now
-            left, provisional = self.payload.mass, True
+        running = self.skills[self.index] if 0 <= self.index < len(self.skills) else None
+        if left is None and carried is not None and getattr(running, "still_mass", None) is not None:
+            # the episode ended mid-pour (the env saw the delivery settle): what the scoop held when last still
+            left, provisional = running.still_mass, True
         out: dict[str, float | None] = {"scooped_kg": scooped, "delivered_kg": None, "lost_kg": None}
         if carried is not None and left is not None:
             out["delivered_kg"] = max(carried - left, 0.0)
