@@ -24,6 +24,7 @@ MIN_CONFIDENCE = 0.05  # a marker observation below this confidence is not used 
 STILL_SPEED = 0.02  # m/s: below this TCP speed (and STILL_ANGULAR_SPEED) the F/T reads weight, not inertia
 STILL_ANGULAR_SPEED = 0.2  # rad/s
 SETTLE_TIME = 0.15  # s the tool must be still before its payload reading counts
+HORIZONTAL_MARKER_COS = 0.99  # a marker whose normal is within ~8 deg of its object's z lies flat
 
 
 @dataclass
@@ -118,6 +119,12 @@ class ObjectEstimate:
                 "yaw_change_deg": round(math.degrees(yaw_of(self.pose[3:]) - yaw_of(self.demo_pose[3:])), 2)}
 
 
+def _matrix(pose_wxyz: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quat_to_matrix(pose_wxyz[3:]), pose_wxyz[:3]
+    return T
+
+
 @dataclass
 class WorldModel:
     """Reference objects' poses, from the camera, falling back to the demonstration's where an object is unseen."""
@@ -151,11 +158,48 @@ class WorldModel:
             est.source = "demonstration"
 
     def observe(self, rgb: np.ndarray, depth_mm: np.ndarray | None = None) -> None:
-        """Add one camera frame's observations of the reference objects."""
+        """Add one camera frame's observations of the reference objects.
+
+        With depth, the estimator's RGB-D poses. Without (e.g. under `lerobot-eval`, which passes images only),
+        PnP on a marker 15-25 px wide is off by 4-6 mm and sometimes flips to its planar-ambiguity twin (45 mm off,
+        measured on the twin), so table-top objects are found on their known plane instead: each marker corner's
+        pixel ray is cut with the horizontal plane the marker lies in (its height as demonstrated), and the known
+        square is fitted to the four points."""
+        if depth_mm is None:
+            self._observe_on_plane(rgb)
+            return
         found = self.estimator.estimate(rgb, depth_mm)
         for oid, obs in found.items():
             if oid in self.objects and obs.confidence >= MIN_CONFIDENCE:
                 self._samples.setdefault(oid, []).append(np.asarray(obs.pose, dtype=float))
+
+    def _observe_on_plane(self, rgb: np.ndarray) -> None:
+        from ..perception.camera import matrix_to_pose
+        from ..perception.estimator import EDGE_BIAS_PX, outset_corners
+        from ..perception.poses import kabsch
+
+        camera = self.estimator.camera
+        r_wc, o_w = camera.world_from_camera[:3, :3], camera.world_from_camera[:3, 3]
+        for det in self.estimator.detect(rgb):
+            entry = self.estimator.table.get(det.marker_id)
+            if entry is None or entry[0].id not in self.objects:
+                continue
+            obj, marker = entry
+            object_from_marker = marker.object_from_marker()
+            if abs(object_from_marker[2, 2]) < HORIZONTAL_MARKER_COS:
+                continue  # only markers lying flat define a plane of known height
+            est = self.objects[obj.id]
+            world_from_object_demo = _matrix(est.demo_pose)
+            plane_z = float((world_from_object_demo @ object_from_marker)[2, 3])
+            rays = camera.pixel_to_ray(outset_corners(det.corners, EDGE_BIAS_PX)) @ r_wc.T
+            if np.any(np.abs(rays[:, 2]) < 1e-6):
+                continue
+            points = o_w + rays * ((plane_z - o_w[2]) / rays[:, 2])[:, None]
+            rot, t = kabsch(marker.corners(), points)
+            world_from_marker = np.eye(4)
+            world_from_marker[:3, :3], world_from_marker[:3, 3] = rot, t
+            pose = matrix_to_pose(world_from_marker @ np.linalg.inv(object_from_marker))
+            self._samples.setdefault(obj.id, []).append(pose)
 
     def commit(self) -> None:
         """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated)."""

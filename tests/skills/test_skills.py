@@ -215,3 +215,29 @@ def test_every_a_priori_skill_has_a_control_law():
 
 def _debug_contact(arm_env):
     pass
+
+
+@pytest.mark.parametrize("use_depth", [True, False])
+def test_containers_are_found_from_rgbd_and_from_rgb_alone(use_depth):
+    """Re-targeting needs the containers within a few mm: with depth (the estimator's RGB-D poses) and without
+    (`lerobot-eval` passes images only: markers are cut with their known horizontal plane)."""
+    from oneshot_lerobot.twin.config import TwinConfig
+    from oneshot_lerobot.twin.env import make_env
+
+    env = make_env(TwinConfig(n_balls=10), obs_type="pixels_agent_pos", container_shift=0.05)
+    try:
+        cfg = env.unwrapped.base_cfg
+        env.reset(seed=0, options={"source_xy": cfg.source.position, "target_xy": cfg.target.position})
+        base = context_for(env)  # demo poses = the containers where the config puts them, before any shift
+        for seed in (0, 1):
+            obs, _ = env.reset(seed=seed)
+            world = base.world
+            world.reset()
+            world.observe(obs["pixels"]["kinect"], obs["depth"]["kinect"] if use_depth else None)
+            world.commit()
+            for name in ("source", "target"):
+                truth = np.array(getattr(env.unwrapped.sim.cfg, name).position)
+                assert world.objects[name].source == "camera"
+                assert np.linalg.norm(world.objects[name].pose[:2] - truth) < 0.002, (name, seed)
+    finally:
+        env.close()
