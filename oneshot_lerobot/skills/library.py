@@ -44,7 +44,8 @@ class SkillGains:
     SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
     SCOOP_TIME_SCALE: float = 1.5  # the robot drags slower than the person did: the balls have time to flow in
     SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
-    UNSCOOP_TIME_SCALE: float = 1.6  # a robot pours slower than the person did: balls leave the lip, not fly off
+    UNSCOOP_TIME_SCALE: float = 2.5  # a robot pours slower than the person did: balls trickle off the lip (at
+    # 1.6x some still cleared the far wall of a shifted target)
     FILLED_MIN_MASS: float = 0.010  # kg: s* "filled" holds above this payload
     EMPTY_MAX_MASS: float = 0.004  # kg: s* "empty" holds below this payload (about one ball)
     EMPTY_HOLD_TIME: float = 0.3  # s the payload must stay below EMPTY_MAX_MASS
