@@ -15,6 +15,7 @@ exists whenever the config class does; `package_name` names this package too, fo
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -25,6 +26,7 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 from ..twin.config import TwinConfig
 
 MAX_EPISODE_LENGTH = 1800  # env steps: one minute at 30 Hz
+MAX_TABLE_COORDINATE = 0.5  # m: container centres must lie on the table
 from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, MAX_CAMERA_EVERY, OBS_TYPES,
                         STATE_NAMES, register_gym)
 
@@ -51,6 +53,9 @@ class OneShotScoopingEnv(EnvConfig):
         container_shift: each container moves by up to this much (m, uniform per axis) at every reset.
         camera_every: the camera renders on every k-th step and repeats its last frame in between.
         n_balls: steel balls in the source container (None: the twin's default).
+        source_xy, target_xy: the containers' nominal centres on the table (m; None: the twin's default), around
+            which `container_shift` moves them, e.g. where they stood in the demonstration (`oneshot eval` does that
+            from the policy folder; here say it: `--env.source_xy="[0.03,0.11]"`).
     """
 
     task: str | None = TASK
@@ -61,6 +66,8 @@ class OneShotScoopingEnv(EnvConfig):
     container_shift: float = DEFAULT_CONTAINER_SHIFT
     camera_every: int = DEFAULT_CAMERA_EVERY
     n_balls: int | None = None
+    source_xy: list[float] | None = None
+    target_xy: list[float] | None = None
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(len(ACTION_NAMES),))}
     )
@@ -85,6 +92,10 @@ class OneShotScoopingEnv(EnvConfig):
             raise ValueError(f"--env.camera_every={self.camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
         if self.n_balls is not None and self.n_balls < 1:
             raise ValueError(f"--env.n_balls={self.n_balls}: must be at least 1 (or unset for the twin's default)")
+        for name in ("source_xy", "target_xy"):
+            xy = getattr(self, name)
+            if xy is not None and (len(xy) != 2 or not all(abs(float(v)) <= MAX_TABLE_COORDINATE for v in xy)):
+                raise ValueError(f"--env.{name}={xy}: give [x, y] in m, each within +-{MAX_TABLE_COORDINATE} m")
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(len(STATE_NAMES),))
         if self.obs_type == "pixels_agent_pos":
             self.features[f"pixels/{CAMERA}"] = PolicyFeature(
@@ -108,6 +119,11 @@ class OneShotScoopingEnv(EnvConfig):
             "camera_every": self.camera_every,
             "max_episode_steps": self.episode_length,  # taken by gym.make: the TimeLimit wrapper
         }
-        if self.n_balls is not None:
-            kwargs["cfg"] = TwinConfig(n_balls=self.n_balls)
+        if self.n_balls is not None or self.source_xy is not None or self.target_xy is not None:
+            cfg = TwinConfig() if self.n_balls is None else TwinConfig(n_balls=self.n_balls)
+            if self.source_xy is not None:
+                cfg = cfg.replace(source=dataclasses.replace(cfg.source, position=tuple(map(float, self.source_xy))))
+            if self.target_xy is not None:
+                cfg = cfg.replace(target=dataclasses.replace(cfg.target, position=tuple(map(float, self.target_xy))))
+            kwargs["cfg"] = cfg.validate()
         return kwargs

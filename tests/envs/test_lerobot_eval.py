@@ -42,6 +42,8 @@ def _lerobot_eval(policy: Path, out: Path, *extra: str) -> subprocess.CompletedP
     ({"camera_every": 31}, "camera_every"),
     ({"obs_type": "video"}, "obs_type"),
     ({"n_balls": 0}, "n_balls"),
+    ({"source_xy": [0.03]}, "source_xy"),
+    ({"target_xy": [0.0, 0.9]}, "target_xy"),
 ])
 def test_out_of_range_settings_refused(changes, fragment):
     from oneshot_lerobot.envs import OneShotScoopingEnv
@@ -71,7 +73,8 @@ def test_lerobot_make_env_passes_the_settings():
 
     from oneshot_lerobot.envs import OneShotScoopingEnv
 
-    cfg = OneShotScoopingEnv(obs_type="state", episode_length=5, container_shift=0.03, camera_every=2, n_balls=10)
+    cfg = OneShotScoopingEnv(obs_type="state", episode_length=5, container_shift=0.03, camera_every=2, n_balls=10,
+                             source_xy=[0.04, 0.11], target_xy=[0.0, -0.16])
     envs = make_env(cfg, n_envs=1)
     vec = envs["oneshot_scooping"][0]
     try:
@@ -79,6 +82,7 @@ def test_lerobot_make_env_passes_the_settings():
         twin = vec.envs[0].unwrapped
         assert twin.container_shift == 0.03 and twin.base_cfg.n_balls == 10 and twin.obs_type == "state"
         assert twin.camera_every == 2
+        assert twin.base_cfg.source.position == (0.04, 0.11) and twin.base_cfg.target.position == (0.0, -0.16)
         obs, _ = vec.reset(seed=0)
         assert obs["agent_pos"].shape == (1, 20)
     finally:
