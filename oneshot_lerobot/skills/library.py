@@ -22,8 +22,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .poses import (from_xyzw, min_jerk, quat_from_rotvec, quat_mul, quat_to_matrix, rotation_error,
-                    rotvec_from_quat, sample, smooth_trajectory)
+from .poses import (from_xyzw, min_jerk, quat_conj, quat_from_rotvec, quat_mul, rotation_error, rotvec_from_quat,
+                    sample, slerp, smooth_trajectory)
 
 KINEMATIC, FORCE = "kinematic", "force"
 GOAL, TIMEOUT = "goal", "timeout"
@@ -155,10 +155,15 @@ class Skill:
         return cmd_pos, cmd_quat, wrench
 
     # ------------------------------------------------------------------ ending
-    def pose_reached(self, ctx: SkillContext, error: np.ndarray) -> bool:
+    @staticmethod
+    def within_tolerance(ctx: SkillContext, error: np.ndarray, scale: float = 1.0) -> bool:
+        """The pose error (position, rotation) within `scale` times the pose tolerances."""
         g = ctx.gains
-        return (self.t >= self.duration and float(np.linalg.norm(error[:3])) <= g.POSITION_TOLERANCE
-                and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE and ctx.payload.settled)
+        return (float(np.linalg.norm(error[:3])) <= scale * g.POSITION_TOLERANCE
+                and float(np.linalg.norm(error[3:])) <= scale * g.ROTATION_TOLERANCE)
+
+    def pose_reached(self, ctx: SkillContext, error: np.ndarray) -> bool:
+        return self.t >= self.duration and self.within_tolerance(ctx, error) and ctx.payload.settled
 
     def goal_reached(self, ctx: SkillContext, state, error: np.ndarray) -> bool:
         """s*: by default the demonstrated end pose, re-targeted."""
@@ -245,10 +250,9 @@ class VisualServoing(Skill):
         self.path_pos, self.path_quat = self.world_path(ctx)
 
 
-class GuardedMove(Skill):
-    """Move along the path until the F/T feels contact (s*: contact); continue slowly past the path's end."""
-
-    name = "guarded_move"
+class _ContactSeeking(Skill):
+    """A move that looks for contact: along its path, then on along the path's direction at GUARD_SPEED until it
+    feels the surface; contact is measured against the F/T's reading at the skill's start."""
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)
@@ -258,14 +262,20 @@ class GuardedMove(Skill):
         self.extension = 0.0
         self.baseline = ctx.payload.contact_force.copy()
 
-    def contact(self, ctx) -> float:
-        return float(np.linalg.norm(ctx.payload.contact_force - self.baseline))
-
     def desired(self, ctx, state):
         pos, quat = super().desired(ctx, state)
         if self.t > self.duration:
             self.extension += ctx.gains.GUARD_SPEED * ctx.dt
         return pos + self.extension * self.direction, quat
+
+
+class GuardedMove(_ContactSeeking):
+    """Move along the path until the F/T feels contact (s*: contact); continue slowly past the path's end."""
+
+    name = "guarded_move"
+
+    def contact(self, ctx) -> float:
+        return float(np.linalg.norm(ctx.payload.contact_force - self.baseline))
 
     def goal_reached(self, ctx, state, error) -> bool:
         return self.contact(ctx) >= ctx.gains.GUARD_FORCE
@@ -303,9 +313,7 @@ class Scoop(Skill):
     def goal_reached(self, ctx, state, error) -> bool:
         """The drag has run its course and the tool is where it ended, within twice the pose tolerance (the bed
         holds a scoop back; what matters is that it went through, not the last millimetre)."""
-        g = ctx.gains
-        return (self.t >= self.duration and float(np.linalg.norm(error[:3])) <= 2 * g.POSITION_TOLERANCE
-                and float(np.linalg.norm(error[3:])) <= 2 * g.ROTATION_TOLERANCE)
+        return self.t >= self.duration and self.within_tolerance(ctx, error, scale=2.0)
 
     def goal_description(self, ctx) -> str:
         return "drag through the bed completed"
@@ -323,7 +331,7 @@ class Unscoop(Skill):
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)
-        tilt = [np.linalg.norm(rotvec_from_quat(quat_mul(q, _conj(self.path_quat[0])))) for q in self.path_quat]
+        tilt = [np.linalg.norm(rotvec_from_quat(quat_mul(q, quat_conj(self.path_quat[0])))) for q in self.path_quat]
         self.peak = int(np.argmax(tilt))
         self.u = 0.0
         self.held = 0.0
@@ -349,11 +357,7 @@ class Unscoop(Skill):
         return super().step(ctx, state)
 
     def goal_reached(self, ctx, state, error) -> bool:
-        return self.emptied and self.u >= len(self.path_pos) - 1 and self.pose_reached_now(ctx, error)
-
-    def pose_reached_now(self, ctx, error) -> bool:
-        g = ctx.gains
-        return float(np.linalg.norm(error[:3])) <= g.POSITION_TOLERANCE and float(np.linalg.norm(error[3:])) <= g.ROTATION_TOLERANCE
+        return self.emptied and self.u >= len(self.path_pos) - 1 and self.within_tolerance(ctx, error)
 
     def timeout(self, ctx) -> float:
         return self.duration + ctx.gains.POUR_HOLD_TIMEOUT + ctx.gains.SETTLE_TIMEOUT
@@ -367,25 +371,11 @@ class Unscoop(Skill):
         return super().timeout_description(ctx, error)
 
 
-class MoveToContact(Skill):
+class MoveToContact(_ContactSeeking):
     """Move towards the surface with F_d = CONTACT_FORCE along the motion until that force is felt back."""
 
     name = "move_to_contact"
     kind = FORCE
-
-    def start(self, ctx, state, clock) -> None:
-        super().start(ctx, state, clock)
-        direction = self.path_pos[-1] - self.path_pos[0]
-        n = float(np.linalg.norm(direction))
-        self.direction = direction / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])
-        self.extension = 0.0
-        self.baseline = ctx.payload.contact_force.copy()
-
-    def desired(self, ctx, state):
-        pos, quat = super().desired(ctx, state)
-        if self.t > self.duration:
-            self.extension += ctx.gains.GUARD_SPEED * ctx.dt
-        return pos + self.extension * self.direction, quat
 
     def wrench(self, ctx, state, desired) -> np.ndarray:
         return np.concatenate([ctx.gains.CONTACT_FORCE * self.direction, np.zeros(3)])
@@ -430,8 +420,6 @@ class Transition(Skill):
         duration = max(distance / ctx.gains.TRANSITION_SPEED, ctx.gains.TRANSITION_MIN_TIME)
         n = max(int(round(duration * self.fps)), 2)
         s = np.array([min_jerk(k / (n - 1)) for k in range(n)])
-        from .poses import slerp
-
         self.relative = np.zeros((0, 7))
         self._pos = state.pos[None, :] + s[:, None] * (goal_pos - state.pos)[None, :]
         self._quat = np.stack([slerp(state.quat, goal_quat, float(v)) for v in s])
@@ -439,10 +427,6 @@ class Transition(Skill):
 
     def world_path(self, ctx):
         return self._pos, self._quat
-
-
-def _conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 SKILL_CLASSES: dict[str, type[Skill]] = {cls.name: cls for cls in (

@@ -11,21 +11,11 @@ import math
 
 import numpy as np
 
+from ..twin.control import quat_conj, quat_from_rotvec, quat_mul  # noqa: F401  (w x y z, plain numpy)
+from ..twin.demonstrator import min_jerk  # noqa: F401  (the same profile the demonstrator moves along)
+
 SMOOTHING_WINDOW = 9  # frames (0.3 s at 30 Hz): Savitzky-Golay window over a demonstrated trajectory
 SMOOTHING_ORDER = 2  # polynomial order: keeps the shape of a 0.5 s motion, removes tremor and tracking noise
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw])
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -33,14 +23,6 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
-    angle = math.sqrt(float(v @ v))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    s = math.sin(angle / 2.0) / angle
-    return np.array([math.cos(angle / 2.0), v[0] * s, v[1] * s, v[2] * s])
 
 
 def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
@@ -118,8 +100,3 @@ def sample(pos: np.ndarray, quats: np.ndarray, u: float) -> tuple[np.ndarray, np
     i = int(u)
     s = u - i
     return pos[i] + s * (pos[i + 1] - pos[i]), slerp(quats[i], quats[i + 1], s)
-
-
-def min_jerk(tau: float) -> float:
-    tau = min(max(tau, 0.0), 1.0)
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
