@@ -110,24 +110,8 @@ class BagToDataset:
             raise
 
     def _abort(self) -> None:
-        ds = self.ds
-        if ds is None:
-            return
-        encoder = getattr(ds, "_streaming_encoder", None)
-        if encoder is not None:
-            try:
-                encoder.cancel_episode()
-            except Exception:  # noqa: BLE001 - best effort while already failing
-                pass
-            try:
-                encoder.close()
-            except Exception:  # noqa: BLE001
-                pass
-        if getattr(ds, "image_writer", None) is not None:
-            try:
-                ds.stop_image_writer()
-            except Exception:  # noqa: BLE001
-                pass
+        if self.ds is not None:
+            stop_dataset_writers(self.ds)
 
     def _run(self) -> None:
         from .decoders import TfBuffer, decode_camera_info, decode_string, flatten, header_stamp_ns, joint_values
@@ -452,3 +436,20 @@ def _wait_for_encoder(ds) -> None:
     for q in queues.values():
         while q.full():
             time.sleep(ENCODER_POLL_S)
+
+
+def stop_dataset_writers(ds) -> None:
+    """Stop a LeRobotDataset's streaming-encoder and image-writer threads (best effort, while already failing), so
+    nothing keeps writing into a folder the caller is about to remove."""
+    encoder = getattr(ds, "_streaming_encoder", None)
+    for call in (getattr(encoder, "cancel_episode", None), getattr(encoder, "close", None)):
+        if call is not None:
+            try:
+                call()
+            except Exception:  # noqa: BLE001 - best effort while already failing
+                pass
+    if getattr(ds, "image_writer", None) is not None:
+        try:
+            ds.stop_image_writer()
+        except Exception:  # noqa: BLE001
+            pass

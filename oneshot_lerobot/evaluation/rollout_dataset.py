@@ -98,19 +98,9 @@ class RolloutWriter:
 
     def abort(self) -> None:
         """Stop LeRobot's encoder and image-writer threads so nothing writes into a folder about to be removed."""
-        ds = self.ds
-        encoder = getattr(ds, "_streaming_encoder", None)
-        for call in (getattr(encoder, "cancel_episode", None), getattr(encoder, "close", None)):
-            if call is not None:
-                try:
-                    call()
-                except Exception:  # noqa: BLE001 - best effort while already failing
-                    pass
-        if getattr(ds, "image_writer", None) is not None:
-            try:
-                ds.stop_image_writer()
-            except Exception:  # noqa: BLE001
-                pass
+        from ..bags.episode_writer import stop_dataset_writers
+
+        stop_dataset_writers(self.ds)
 
 
 def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: Sequence[DepthHistogram],
