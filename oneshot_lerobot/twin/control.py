@@ -249,16 +249,18 @@ def joint_margin(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
 
 def solve_ik_multistart(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.ndarray, target_pos: np.ndarray,
                         target_quat: np.ndarray, starts: list[np.ndarray], lower: np.ndarray, upper: np.ndarray,
-                        posture: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """`solve_ik` from several initial configurations. Among the solutions that converge, the one farthest from
-    its joint limits wins (room to move is what the skills after it need); if none converges, the closest."""
+                        posture: np.ndarray | None = None, score=None) -> tuple[np.ndarray, float]:
+    """`solve_ik` from several initial configurations. Among the solutions that converge, the one with the highest
+    `score(q)` wins (default: the farthest from its joint limits, room to move is what the skills after it need);
+    if none converges, the closest."""
+    score = score or (lambda q: joint_margin(q, lower, upper))
     solutions = []
     for q0 in starts:
         q, err = solve_ik(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, q0, lower, upper, posture)
         solutions.append((q, err))
     converged = [(q, e) for q, e in solutions if e < IK_TOLERANCE * 10]
     if converged:
-        best_q, best_err = max(converged, key=lambda qe: joint_margin(qe[0], lower, upper))
+        best_q, best_err = max(converged, key=lambda qe: score(qe[0]))
     else:
         best_q, best_err = min(solutions, key=lambda qe: qe[1])
     data.qpos[qpos_adr] = best_q
@@ -275,23 +277,15 @@ def solve_ik_for_task(model, data, site: int, qpos_adr: np.ndarray, dof_adr: np.
     The impedance law follows the TCP and pulls the redundant joint towards the start posture; a start whose
     wrist must cross a limit to pour would flip the arm half-way through the task. So each converged start
     solution is scored by the smallest joint margin over itself and its continuations to the via poses."""
-    candidates = []
-    for q0 in starts:
-        q, err = solve_ik(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, q0, lower, upper, posture)
-        if err < IK_TOLERANCE * 10:
-            candidates.append((q, err))
-    if not candidates:
-        return solve_ik_multistart(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, starts, lower,
-                                   upper, posture)
-    (best_q, best_err), best_score = candidates[0], -np.inf
-    for q, start_err in candidates:
+
+    def task_score(q: np.ndarray) -> float:
         score = joint_margin(q, lower, upper)
         for pos, quat in via:
             qv, err = solve_ik(model, data, site, qpos_adr, dof_adr, np.asarray(pos), np.asarray(quat), q, lower,
                                upper, posture=q)
             reach_penalty = 0.0 if err < VIA_ACCEPT_ERROR else 1.0
             score = min(score, joint_margin(qv, lower, upper) - reach_penalty)
-        if score > best_score:
-            best_q, best_err, best_score = q, start_err, score
-    data.qpos[qpos_adr] = best_q
-    return best_q, best_err
+        return score
+
+    return solve_ik_multistart(model, data, site, qpos_adr, dof_adr, target_pos, target_quat, starts, lower, upper,
+                               posture, score=task_score)
