@@ -69,6 +69,7 @@ class SkillRuntime:
         self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
         self.demo_tool = np.asarray(tracked["tool"], dtype=float)
+        self._replay_pos, self._replay_quat = from_xyzw(_bridge(self.demo_tool))
         import scipy.signal  # noqa: F401  (path smoothing at each skill's start: a first import costs ~0.5 s)
 
         self.reset()
@@ -102,7 +103,6 @@ class SkillRuntime:
         self.index = -1  # -1: perceiving
         self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.payload_log: list[tuple[str, float]] = []
-        self._replay_pos, self._replay_quat = from_xyzw(_bridge(self.demo_tool))
 
     @property
     def done(self) -> bool:

@@ -108,6 +108,7 @@ def _build_env_class():
             self._frames = None
             self._effort = 0.0
             self._settled_steps = 0
+            self._start_time = 0.0
             base = (cfg or TwinConfig()).replace(operator="robot")
             self.base_cfg = base
             self.obs_type = obs_type
@@ -229,7 +230,7 @@ def _build_env_class():
             gt = self.sim.ground_truth()
             if masses is not None:
                 gt["mass"] = masses.as_dict()
-            metrics = {"effort_j": self._effort, "time_s": self.sim.time - getattr(self, "_start_time", self.sim.time)}
+            metrics = {"effort_j": self._effort, "time_s": self.sim.time - self._start_time}
             return {"ground_truth": gt, "metrics": metrics, "is_success": False}
 
     _ScoopingEnv.__name__ = "ScoopingEnv"
