@@ -10,20 +10,18 @@ import argparse
 import sys
 from pathlib import Path
 
-EXIT_USAGE = 2
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TWIN_RECIPE = REPO_ROOT / "datasets" / "recipes" / "twin_kinect.yaml"
+from .constants import CAMERA_HEIGHT, POLICY_MODES
+from .errors import EXIT_USAGE, OneShotError
+from .errors import UsageError as UserError
+from .resources import DEFAULT_SUITE, SUITES, TWIN_RECIPE
+
 BAG_FORMATS = ("ros1", "mcap", "sqlite3")
-EVAL_SUITES = REPO_ROOT / "eval"
-DEFAULT_EVAL_SUITE = EVAL_SUITES / "default.yaml"
-DEMO_EVAL_SUITE = DEFAULT_EVAL_SUITE
+DEMO_EVAL_SUITE = DEFAULT_SUITE
 DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short enough for one command
 DEMO_EVAL_VIDEOS = 2
-POLICY_MODES = ("skills", "replay")
-
-
-class UserError(Exception):
-    """A problem with the user's input: printed as one line, exit code 2."""
+# Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
+# dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
+OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "demo")
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -65,7 +63,7 @@ def _base_config(args: argparse.Namespace):
         cfg = cfg.replace(target=dataclasses.replace(cfg.target, position=args.target_xy))
     if getattr(args, "width", None) is not None or getattr(args, "height", None) is not None:
         cam = dataclasses.replace(cfg.camera, width=args.width or cfg.camera.width, height=args.height or cfg.camera.height)
-        scale = cam.height / 480.0
+        scale = cam.height / float(CAMERA_HEIGHT)
         cfg = cfg.replace(camera=dataclasses.replace(cam, fx=cfg.camera.fx * scale, fy=cfg.camera.fy * scale))
     return cfg
 
@@ -108,11 +106,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    import os
-
     from .bags.convert import convert_bags
 
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
     recipe = _recipe_with_defs(args.recipe, args.msg_def)
     summary = convert_bags([Path(b) for b in args.bags], recipe, Path(args.out), repo_id=args.repo_id,
                            workers=args.workers, overwrite=args.overwrite, vcodec=args.vcodec, quiet=args.quiet)
@@ -121,11 +116,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    import os
-
     from .learn import learn
 
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
     result = learn(Path(args.dataset), Path(args.out), episode=args.episode, objects=args.objects, poses=args.poses,
                    overwrite=args.overwrite)
     print("\n".join(result.lines()))
@@ -140,14 +132,12 @@ def _eval_suite(args: argparse.Namespace):
         raise UserError(f"--episodes {args.episodes}: run at least 1 episode")
     if args.seed is not None and args.seed < 0:
         raise UserError(f"--seed {args.seed}: a seed is 0 or more")
-    return load_suite(args.suite).replace(episodes=args.episodes, seed=args.seed)
+    from .resources import find
+
+    return load_suite(find(args.suite, SUITES)).replace(episodes=args.episodes, seed=args.seed)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    import os
-
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    os.environ.setdefault("SVT_LOG", "1")
     from .evaluation import evaluate
 
     result = evaluate(Path(args.policy), Path(args.out), suite=_eval_suite(args), mode=args.mode,
@@ -173,16 +163,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                    shift_containers=args.source_xy is None and args.target_xy is None)
     print("\n".join(summary.lines()))
 
-    import os
-
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from .bags.convert import convert_bags
     from .bags.inspect import format_report, inspect_bag
 
     print(f"\n[2/{steps}] inspecting {bag}")
     print(format_report(inspect_bag(bag)))
     dataset = out_dir / "dataset"
-    print(f"\n[3/{steps}] converting it with {TWIN_RECIPE.relative_to(REPO_ROOT)} -> {dataset}")
+    print(f"\n[3/{steps}] converting it with the shipped recipe {TWIN_RECIPE.name} -> {dataset}")
     converted = convert_bags([bag], _recipe_with_defs(str(TWIN_RECIPE), None), dataset, overwrite=args.overwrite,
                              quiet=args.quiet)
     print("\n".join(converted.lines()))
@@ -290,8 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "target container and at most 10 g spilled (ground truth).")
     p.add_argument("--policy", required=True, help="policy folder (from `oneshot learn`, e.g. out/demo/policy)")
     p.add_argument("--out", required=True, help="folder to create for the results, e.g. eval/runs/scoop")
-    p.add_argument("--suite", default=str(DEFAULT_EVAL_SUITE),
-                   help="evaluation suite YAML (default eval/default.yaml; eval/smoke.yaml is tiny)")
+    p.add_argument("--suite", default="default",
+                   help="evaluation suite: a YAML file, or the name of a shipped one (default 'default'; 'smoke' is "
+                        "tiny; they live in eval/ of a checkout)")
     p.add_argument("--episodes", type=int, default=None, help="number of episodes (default: the suite's)")
     p.add_argument("--seed", type=int, default=None, help="seed of episode 0; episode i uses seed + i (default: the suite's)")
     p.add_argument("--mode", choices=POLICY_MODES, default=None,
@@ -322,32 +310,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _known_errors() -> tuple[type[BaseException], ...]:
-    """Exception types that mean 'bad input' (one line, exit 2); imported only after a verb ran."""
-    errors: list[type[BaseException]] = [UserError, FileExistsError]
-    mods = sys.modules
-    if "oneshot_lerobot.twin.config" in mods:
-        errors.append(mods["oneshot_lerobot.twin.config"].TwinConfigError)
-    if "oneshot_lerobot.twin.robot" in mods:
-        errors.append(mods["oneshot_lerobot.twin.robot"].UnreachablePose)
-    if "oneshot_lerobot.twin.rendering" in mods:
-        errors.append(mods["oneshot_lerobot.twin.rendering"].RenderingUnavailable)
-    for module, names in (("oneshot_lerobot.bags.recipe", ("RecipeError",)),
-                          ("oneshot_lerobot.bags.reader", ("BagReadError",)),
-                          ("oneshot_lerobot.bags.decoders", ("DecodeError",)),
-                          ("oneshot_lerobot.bags.align", ("AlignmentError",)),
-                          ("oneshot_lerobot.bags.episode_writer", ("ConversionError",)),
-                          ("oneshot_lerobot.learn", ("LearnError",)),
-                          ("oneshot_lerobot.evaluation.suite", ("EvalSuiteError",)),
-                          ("oneshot_lerobot.evaluation.runner", ("EvalError",)),
-                          ("oneshot_lerobot.policies.oneshot.modeling_oneshot", ("PolicyFolderError",)),
-                          ("oneshot_lerobot.pik.infer", ("NoContactError",)),
-                          ("oneshot_lerobot.perception.errors", ("PerceptionError", "ObjectDatabaseError"))):
-        if module in mods:
-            errors.extend(getattr(mods[module], n) for n in names if hasattr(mods[module], n))
-    return tuple(errors)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -356,7 +318,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     import os
 
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the process's choice of renderer, made here and nowhere in the library
+    os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder's banner on every video
+    if args.verb in OFFLINE_VERBS:
+        os.environ.setdefault("HF_HUB_OFFLINE", "1")
     try:
         return args.func(args)
     except KeyboardInterrupt:
@@ -365,11 +330,10 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # exiting now: a second Ctrl-C must not turn 130 into a kill
         print("oneshot: interrupted; nothing half-written was left at the output", file=sys.stderr)
         return 130
-    except Exception as exc:  # noqa: BLE001 - sorted into user errors and bugs below
-        if isinstance(exc, _known_errors()):
-            print(f"oneshot {args.verb}: error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
-        raise
+    except (OneShotError, FileExistsError) as exc:  # a user can fix it: one line; anything else is a bug
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"oneshot {args.verb}: error: {message}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":

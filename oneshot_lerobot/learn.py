@@ -8,6 +8,8 @@ failure leaves no policy folder behind.
 
 from __future__ import annotations
 
+from .errors import OneShotError
+
 import json
 import shutil
 import tempfile
@@ -35,7 +37,7 @@ POSE_SOURCES = ("perception", "ground_truth")
 GT_KEYS = {"tool": "ground_truth.scoop_pose", "source": "ground_truth.source_pose", "target": "ground_truth.target_pose"}
 
 
-class LearnError(ValueError):
+class LearnError(OneShotError, ValueError):
     """Bad input to `learn` (not a dataset, no depth or intrinsics, objects that do not match): one line."""
 
 

@@ -8,6 +8,8 @@ was old. Episodes are trimmed to the span where every required stream has a fres
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +17,7 @@ import numpy as np
 NS_PER_S = 1_000_000_000
 
 
-class AlignmentError(ValueError):
+class AlignmentError(OneShotError, ValueError):
     """The streams cannot be aligned (e.g. a required stream never has a sample inside the episode)."""
 
 

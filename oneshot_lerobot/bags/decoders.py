@@ -25,6 +25,8 @@ videos use). Quaternions are (x, y, z, w).
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import dataclasses
 import math
 from collections.abc import Iterator, Sequence
@@ -110,7 +112,7 @@ ROS1_FRAME_PREFIX: Final[str] = "/"
 """ROS1 frame ids may start with '/'; tf2 strips it, so ``/world`` and ``world`` are one frame."""
 
 
-class DecodeError(ValueError):
+class DecodeError(OneShotError, ValueError):
     """A message that cannot be decoded as asked; the one-line message says what and what to do."""
 
 

@@ -12,6 +12,8 @@ are kept raw until a frame takes them and decoded once; memory holds only the la
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +32,7 @@ EXTRINSICS_PARENTS = ("world", "map", "odom", "base_link", "base")  # frames a c
 IMAGE_KEY_PREFIXES = ("observation.images.", "observation.depth.")
 
 
-class ConversionError(ValueError):
+class ConversionError(OneShotError, ValueError):
     """A bag or recipe problem found during conversion; one line saying what, where and what to do."""
 
 

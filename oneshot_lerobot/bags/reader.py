@@ -29,6 +29,8 @@ Times are integer nanoseconds; ``reader.messages()`` yields the bag's log (recor
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import re
 from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
@@ -83,7 +85,7 @@ REINDEX_HINT: Final[str] = ", or repair it with `rosbag reindex` if only its ind
 BAG_KINDS: Final[str] = "a ROS1 .bag file, a ROS2 bag folder holding metadata.yaml, or a bare .mcap/.db3 file"
 
 
-class BagReadError(ValueError):
+class BagReadError(OneShotError, ValueError):
     """A bag (or a message definition for it) that cannot be read; the one-line message says what to do."""
 
 

@@ -27,6 +27,8 @@ Example (the twin's Kinect cell ships as `datasets/recipes/twin_kinect.yaml`):
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +46,7 @@ POLICY_PREFIXES = ("observation.", "action")
 EVAL_ONLY_PREFIX = "ground_truth."
 
 
-class RecipeError(ValueError):
+class RecipeError(OneShotError, ValueError):
     """A recipe that does not parse or does not validate; the message names the file and the key."""
 
 

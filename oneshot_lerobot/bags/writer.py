@@ -28,6 +28,8 @@ rad (or m for prismatic joints), velocities in rad/s (m/s), efforts in N*m (N).
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import math
 import os
 import shutil
@@ -144,7 +146,7 @@ _TF_MESSAGE_MSG: Final[str] = "geometry_msgs/TransformStamped[] transforms\n"
 """ROS1 definition of ``tf2_msgs/TFMessage`` (absent from ``Stores.ROS1_NOETIC``)."""
 
 
-class BagExistsError(FileExistsError):
+class BagExistsError(OneShotError, FileExistsError):
     """The target bag already exists and ``overwrite`` was not requested."""
 
     def __init__(self, path: Path) -> None:

@@ -15,6 +15,8 @@ skill per step and, at the end, its per-skill outcomes and F/T mass estimates.
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import os
 import shutil
 import sys
@@ -35,7 +37,7 @@ CAMERA = "kinect"
 WORKER_STOP_S = 10.0  # s a stopped worker gets to exit before it is killed
 
 
-class EvalError(ValueError):
+class EvalError(OneShotError, ValueError):
     """Bad input to `oneshot eval` (not a policy folder, a bad mode, an impossible setting): one line."""
 
 

@@ -12,6 +12,8 @@ other episodes run or in which process.
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -33,7 +35,7 @@ KNOWN_FIELDS = ("name", "description", "episodes", "seed", "container_shift_m", 
                 "camera_every")
 
 
-class EvalSuiteError(ValueError):
+class EvalSuiteError(OneShotError, ValueError):
     """An evaluation suite that does not parse or has an out-of-range value: one line naming file and field."""
 
 

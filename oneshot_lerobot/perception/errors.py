@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from ..errors import OneShotError
 
-class PerceptionError(RuntimeError):
+
+class PerceptionError(OneShotError, RuntimeError):
     """Perception cannot run on this input (a dataset without depth, a camera without extrinsics, markers that
     never appear, ...)."""
 
 
-class ObjectDatabaseError(ValueError):
+class ObjectDatabaseError(OneShotError, ValueError):
     """An object database that does not parse or does not validate; the message names the file and the key."""

@@ -6,6 +6,8 @@ transition skills where a pair needs one -> goal states s*_i taken from the demo
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +21,7 @@ PHASE_TO_SKILL = {"idle": "approach", "approach": "approach", "scoop": "scoop", 
                   "move_to_goal": "transport", "unscoop": "unscoop"}
 
 
-class NoContactError(ValueError):
+class NoContactError(OneShotError, ValueError):
     """The demonstration never touches anything: there is no interaction to learn from."""
 
 

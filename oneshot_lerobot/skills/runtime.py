@@ -15,6 +15,8 @@ The hot path (`act` between camera looks) is plain numpy: well under a milliseco
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import json
 from pathlib import Path
 from typing import Any
@@ -42,7 +44,7 @@ class PolicyFolderFiles:
     REQUIRED = (SKILL_SEQUENCE, OBJECTS, CAMERA, TRACKED_POSES)
 
 
-class SkillRuntimeError(ValueError):
+class SkillRuntimeError(OneShotError, ValueError):
     """A policy folder the runtime cannot run (missing or malformed files): one line, what and where."""
 
 

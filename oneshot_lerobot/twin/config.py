@@ -8,6 +8,8 @@ the table top, z up, x away from the robot.
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -21,7 +23,7 @@ GRAVITY = 9.81  # m/s^2
 Operator = Literal["human", "robot"]
 
 
-class TwinConfigError(ValueError):
+class TwinConfigError(OneShotError, ValueError):
     """A twin setting that cannot produce a sound scene; the message is one line naming the setting."""
 
 

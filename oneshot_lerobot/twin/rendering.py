@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import os
 
 SUPPORTED_BACKENDS = ("egl", "osmesa", "glfw")
 
 
-class RenderingUnavailable(RuntimeError):
+class RenderingUnavailable(OneShotError, RuntimeError):
     """No OpenGL backend could start; the message says which packages to install."""
 
 

@@ -6,6 +6,8 @@ towards the target by the kinematic law and the impedance law turns the set-poin
 
 from __future__ import annotations
 
+from ..errors import OneShotError
+
 import numpy as np
 
 from .baxter import HOME_QPOS
@@ -17,7 +19,7 @@ IK_ACCEPT_ERROR = 1e-3  # m / rad: a start pose the arm cannot reach better than
 SETPOINT_K1 = 0.2  # eq. 2 gain per physics step: the set-point closes 20% of its error each 2 ms
 
 
-class UnreachablePose(ValueError):
+class UnreachablePose(OneShotError, ValueError):
     """The arm cannot put the TCP at the requested pose."""
 
 

@@ -21,6 +21,8 @@ what is missing, where, and what to do).
 
 from __future__ import annotations
 
+from ...errors import OneShotError
+
 import json
 import re
 import shutil
@@ -53,7 +55,7 @@ RELEARN = "re-run `oneshot learn --dataset DATASET --out FOLDER` to write a comp
 _REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
 
 
-class PolicyFolderError(ValueError):
+class PolicyFolderError(OneShotError, ValueError):
     """A policy folder that cannot be loaded or saved: incomplete, from another version, or not a folder."""
 
 
