@@ -22,7 +22,7 @@ def load_yaml(path: str | Path, *, what: str, error: type[Exception] = ConfigFil
     p = Path(path)
     tail = f" ({hint})" if hint else ""
     if not p.is_file():
-        raise error(f"{p}: no such {what} file{tail}")
+        raise error(f"{p} does not exist: no such {what} file{tail}")
     try:
         return yaml.safe_load(p.read_text())
     except yaml.YAMLError as exc:

@@ -25,9 +25,9 @@ PER_EPISODE_LINES_MAX = 30  # longer runs print only the summary
 
 
 def _success_thresholds() -> tuple[float, float]:
-    from ..twin.env import SUCCESS_MAX_SPILL, SUCCESS_MIN_TRANSFER
+    from ..constants import SUCCESS_MAX_SPILL_KG, SUCCESS_MIN_TRANSFER_KG
 
-    return SUCCESS_MIN_TRANSFER, SUCCESS_MAX_SPILL
+    return SUCCESS_MIN_TRANSFER_KG, SUCCESS_MAX_SPILL_KG
 
 
 def success_definition() -> str:

@@ -24,30 +24,26 @@ import numpy as np
 
 from ..bags.depth import DepthHistogram, depth_feature, depth_frame_value, write_depth_stats
 
-CAMERA = "kinect"
-RGB_KEY = f"observation.images.{CAMERA}"
-DEPTH_KEY = f"observation.depth.{CAMERA}"
-STATE_KEY = "observation.state"
-SKILL_KEY = "skill.index"
+from ..constants import (ACTION, ACTION_NAMES, CAMERA, DEFAULT_TASK, DEPTH_KEY, DONE, EVAL_META_FILE, OBS_STATE,
+                         REWARD, RGB_KEY, SKILL_INDEX, STATE_NAMES, SUCCESS)
+
+STATE_KEY = OBS_STATE
+SKILL_KEY = SKILL_INDEX
 NO_SKILL = -1
-EVAL_META_FILE = "meta/eval.json"
-DEFAULT_TASK = "scoop steel balls from the source container into the target container"
 DEFAULT_VCODEC = "libsvtav1"
 DEPTH_WRITER_THREADS = 1  # 16-bit PNG encoding of depth beside the rollout
 
 
 def rollout_features(height: int, width: int) -> dict[str, dict]:
     """The LeRobot features of a rollout episode for a camera of `height` x `width` pixels."""
-    from ..twin.env import ACTION_NAMES, STATE_NAMES
-
     return {
         STATE_KEY: {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": list(STATE_NAMES)},
         RGB_KEY: {"dtype": "video", "shape": (height, width, 3), "names": ["height", "width", "channels"]},
         DEPTH_KEY: depth_feature(height, width),
-        "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
-        "next.reward": {"dtype": "float32", "shape": (1,), "names": ["delivered_g"]},
-        "next.done": {"dtype": "bool", "shape": (1,), "names": ["done"]},
-        "next.success": {"dtype": "bool", "shape": (1,), "names": ["success"]},
+        ACTION: {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)},
+        REWARD: {"dtype": "float32", "shape": (1,), "names": ["delivered_g"]},
+        DONE: {"dtype": "bool", "shape": (1,), "names": ["done"]},
+        SUCCESS: {"dtype": "bool", "shape": (1,), "names": ["success"]},
         SKILL_KEY: {"dtype": "int64", "shape": (1,), "names": ["skill"]},
     }
 
@@ -78,10 +74,10 @@ class RolloutWriter:
             STATE_KEY: np.asarray(obs["agent_pos"], dtype=np.float32),
             RGB_KEY: obs["pixels"][CAMERA],
             DEPTH_KEY: depth_frame_value(depth),
-            "action": np.asarray(action, dtype=np.float32),
-            "next.reward": np.array([reward], dtype=np.float32),
-            "next.done": np.array([bool(done)]),
-            "next.success": np.array([bool(success)]),
+            ACTION: np.asarray(action, dtype=np.float32),
+            REWARD: np.array([reward], dtype=np.float32),
+            DONE: np.array([bool(done)]),
+            SUCCESS: np.array([bool(success)]),
             SKILL_KEY: np.array([int(skill_index)], dtype=np.int64),
             "task": self.task,
         })

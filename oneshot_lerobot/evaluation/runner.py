@@ -27,13 +27,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..constants import CAMERA, CONTROL_RATE, depth_key
 from .metrics import EpisodeMetrics, EpisodePlan, MetricsTracker
 from .rollout_dataset import NO_SKILL, RolloutWriter
 from .suite import EvalSuite
 from .video import EpisodeVideo, video_name
 
-WORKER_ENV = {"MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1", "OMP_NUM_THREADS": "1"}
-CAMERA = "kinect"
+# a worker renders off-screen and runs single-threaded (identical arithmetic whatever the worker count); whether the
+# hub is reachable is the caller's decision (the CLI's), which spawned workers inherit with the environment
+WORKER_ENV = {"MUJOCO_GL": "egl", "SVT_LOG": "1", "OMP_NUM_THREADS": "1"}
 WORKER_STOP_S = 10.0  # s a stopped worker gets to exit before it is killed
 
 
@@ -60,7 +62,7 @@ class PolicyAdapter:
 
         batch = preprocess_observation(obs)
         if self.pass_depth and "depth" in obs and CAMERA in obs["depth"]:
-            batch[f"observation.depth.{CAMERA}"] = torch.from_numpy(np.ascontiguousarray(obs["depth"][CAMERA]))[None]
+            batch[depth_key(CAMERA)] = torch.from_numpy(np.ascontiguousarray(obs["depth"][CAMERA]))[None]
         batch["task"] = [""]  # what lerobot-eval adds for an env without a language instruction
         if self.preprocessor is not None:
             batch = self.preprocessor(batch)
@@ -141,7 +143,7 @@ class EvalSetup:
     parts_dir: str
     videos_dir: str
     vcodec: str = "libsvtav1"
-    fps: int = 30
+    fps: int = int(CONTROL_RATE)
     rollouts: bool = True  # write every frame into the rollout dataset (off: metrics only, for benchmarks)
 
 

@@ -12,16 +12,14 @@ other episodes run or in which process.
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SUITES_DIR = REPO_ROOT / "eval"
-DEFAULT_SUITE = SUITES_DIR / "default.yaml"
+from ..errors import OneShotError
+from ..resources import DEFAULT_SUITE, SUITES, shipped
+from ..yaml_files import load_yaml
 
 MAX_EPISODES = 10_000
 MAX_SEED = 2**31 - 1 - MAX_EPISODES  # episode seeds seed + i stay below 2**31
@@ -99,23 +97,10 @@ class EvalSuite:
 
 
 def load_suite(path: str | Path | None = None) -> EvalSuite:
-    """Read and validate a suite YAML (default `eval/default.yaml`)."""
-    import yaml
-
+    """Read and validate a suite YAML (default: the shipped `default.yaml`, `eval/default.yaml` in a checkout)."""
     path = Path(path) if path is not None else DEFAULT_SUITE
-    if not path.is_file():
-        shipped = ", ".join(sorted(p.name for p in SUITES_DIR.glob("*.yaml"))) or "none"
-        raise EvalSuiteError(f"eval suite {path} does not exist: pass --suite eval/<suite>.yaml (shipped: {shipped})")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise EvalSuiteError(f"eval suite {path} does not parse{at}: {problem}; fix the YAML") from None
-    except UnicodeDecodeError:
-        raise EvalSuiteError(f"eval suite {path} is not a text file: pass a YAML suite") from None
-    return suite_from_dict(data, str(path))
+    hint = f"pass --suite FILE or a shipped suite's name: {', '.join(shipped(SUITES)) or 'none'}"
+    return suite_from_dict(load_yaml(path, what="eval suite", error=EvalSuiteError, hint=hint), str(path))
 
 
 def suite_from_dict(data: Any, source: str = "<dict>") -> EvalSuite:

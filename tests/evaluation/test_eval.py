@@ -38,7 +38,7 @@ def test_shipped_suites_parse():
 
 
 @pytest.mark.parametrize("text, fragment", [
-    ("episodes: [1\n", "does not parse at line"),
+    ("episodes: [1\n", "is not valid YAML at line 2"),
     ("- 1\n- 2\n", "expected a mapping"),
     ("episodez: 3\n", "unknown field(s) episodez"),
     ("episodes: 0\n", "episodes=0 is out of range"),
@@ -184,7 +184,7 @@ def test_video_and_plot(scripted_runs):
 # ------------------------------------------------------------------------------------------------ CLI, bad input
 @pytest.mark.parametrize("extra, fragment", [
     (["--episodes", "0"], "--episodes 0: run at least 1 episode"),
-    (["--suite", "SUITE_BAD_YAML"], "does not parse"),
+    (["--suite", "SUITE_BAD_YAML"], "is not valid YAML at line"),
     (["--suite", "SUITE_OUT_OF_RANGE"], "container_shift_m=0.5 is out of range"),
     (["--suite", "eval/nope.yaml"], "does not exist"),
     (["--policy", "NOT_A_POLICY"], "is not a policy folder"),
@@ -274,9 +274,9 @@ def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO_ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline and not list((tmp_path).glob(".out.partial-*/_episodes/episode_*")):
+    while time.time() < deadline and not list(tmp_path.glob(".out.partial-*/out/_episodes/episode_*")):
         time.sleep(0.2)
-    assert list(tmp_path.glob(".out.partial-*/_episodes/episode_*")), "the rollouts never started"
+    assert list(tmp_path.glob(".out.partial-*/out/_episodes/episode_*")), "the rollouts never started"
     time.sleep(1.0)
     t0 = time.time()
     os.killpg(proc.pid, signal.SIGINT)
