@@ -49,6 +49,20 @@ def _add_twin_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--height", type=int, default=None, help="camera image height in pixels (default 480)")
 
 
+def _add_runner_options(p: argparse.ArgumentParser, *, what: str, default_workers: str) -> None:
+    """`--workers`, `--backend`, `--ray-address`: the same on every verb that runs jobs (parallel.py)."""
+    from .parallel import BACKENDS, DEFAULT_BACKEND
+
+    g = p.add_argument_group("parallel runs")
+    g.add_argument("--workers", type=int, default=None, help=f"{what} run at once (default {default_workers})")
+    g.add_argument("--backend", choices=BACKENDS, default=DEFAULT_BACKEND,
+                   help="process: local worker processes (default); ray: Ray tasks, on a local Ray instance sized to "
+                        "--workers or on the cluster at --ray-address")
+    g.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="join this Ray cluster (e.g. auto, or ray://HEAD:10001) instead of starting a local instance; "
+                        "its nodes need oneshot-lerobot installed")
+
+
 def _base_config(args: argparse.Namespace):
     import dataclasses
 
@@ -141,7 +155,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .evaluation import evaluate
 
     result = evaluate(Path(args.policy), Path(args.out), suite=_eval_suite(args), mode=args.mode,
-                      workers=args.workers, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
+                      workers=args.workers, backend=args.backend, ray_address=args.ray_address, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
                       progress=not args.quiet, rollouts=not args.no_rollouts)
     print("\n".join(result.lines()))
     return 0
@@ -285,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=POLICY_MODES, default=None,
                    help="skills: the learned skill sequence; replay: the demonstrated trajectory replayed open loop "
                         "(the baseline) (default: the policy's config)")
-    p.add_argument("--workers", type=int, default=None, help="episodes run in parallel processes (default min(2, CPUs))")
+    _add_runner_options(p, what="episodes", default_workers="min(2, CPUs)")
     p.add_argument("--videos", type=int, default=2, help="film the first K episodes as mp4 (default 2)")
     p.add_argument("--repo-id", default=None, help="repo id of the rollout dataset (default local/<out name>-rollouts)")
     p.add_argument("--no-rollouts", action="store_true",

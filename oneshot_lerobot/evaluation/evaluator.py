@@ -19,6 +19,7 @@ import numpy as np
 
 from ..constants import DEFAULT_TASK, POLICY_MODES
 from ..outputs import atomic_output, refuse_existing
+from ..parallel import DEFAULT_BACKEND, RunnerConfig, default_workers
 from .runner import EvalError
 from .suite import EvalSuite, load_suite
 
@@ -46,12 +47,6 @@ class EvalResult:
         from .report import summary_lines
 
         return summary_lines(self.info, self.out)
-
-
-def default_workers() -> int:
-    import os
-
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 def nominal_twin(policy_dir: Path):
@@ -120,7 +115,8 @@ RUNTIME_PHASES = ("perceive", "replay", "done")  # what a skill runtime reports 
 
 
 def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = None, mode: str | None = None,
-             workers: int | None = None, videos: int = DEFAULT_VIDEOS, overwrite: bool = False,
+             workers: int | None = None, backend: str = DEFAULT_BACKEND, ray_address: str | None = None,
+             videos: int = DEFAULT_VIDEOS, overwrite: bool = False,
              repo_id: str | None = None, progress: bool = True, rollouts: bool = True,
              policy_factory: Callable[[], Any] | None = None) -> EvalResult:
     """Run the evaluation and write its outputs into `out`. `policy_factory` (picklable, no arguments, returns a
@@ -150,6 +146,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise EvalError(f"--workers {workers}: must be at least 1")
+    runner = RunnerConfig(backend, workers, ray_address)
     effective_mode = _policy_mode(policy_dir, mode)
     twin = nominal_twin(policy_dir)
     seq_names = _skill_names(policy_dir)
@@ -164,10 +161,20 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     with atomic_output(out, overwrite=overwrite, what="output") as staging:
         staging.mkdir()
         setup = EvalSetup(twin_cfg=twin, suite=suite, policy_factory=policy_factory, skill_vocab=vocab,
-                          repo_id=repo_id, task=task, parts_dir=str(staging / PARTS_DIR),
-                          videos_dir=str(staging / VIDEOS_DIR), rollouts=rollouts)
-        outcomes = run_episodes(plans, setup, workers=workers, progress=progress)
-        final_videos = [str(out.resolve() / VIDEOS_DIR / Path(o.video).name) for o in outcomes if o.video]
+                          repo_id=repo_id, task=task, rollouts=rollouts)
+        parts_dir, videos_dir = staging / PARTS_DIR, staging / VIDEOS_DIR
+        parts_dir.mkdir()
+        videos_dir.mkdir()
+        parts: dict[int, Path] = {}
+
+        def unpack(index: int, outcome) -> None:  # as each episode arrives: its files to disk, not kept in memory
+            part, _video = outcome.unpack(parts_dir, videos_dir)
+            outcome.bundle = None
+            if part is not None:
+                parts[index] = part
+
+        outcomes = run_episodes(plans, setup, runner=runner, progress=progress, on_result=unpack)
+        final_videos = [str(out.resolve() / VIDEOS_DIR / o.video) for o in outcomes if o.video]
         provenance = {
             "tool": f"oneshot-lerobot {__version__}",
             "created_unix": round(time.time(), 3),
@@ -176,6 +183,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
             "suite": suite.to_dict(),
             "suite_description": suite.describe(),
             "workers": workers,
+            "backend": runner.describe(),
             "nominal_source_xy_m": list(twin.source.position),
             "nominal_target_xy_m": list(twin.target.position),
             "camera": {"width": twin.camera.width, "height": twin.camera.height},
@@ -197,7 +205,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
                          for i, (o, e) in enumerate(zip(outcomes, info["per_episode"]))],
         }
         if rollouts:
-            merge_rollouts([Path(o.part) for o in outcomes], staging / ROLLOUTS_DIR, repo_id,
+            merge_rollouts([parts[i] for i in sorted(parts)], staging / ROLLOUTS_DIR, repo_id,
                            [o.histogram for o in outcomes], eval_meta)
             info["oneshot"]["eval_meta"] = f"{ROLLOUTS_DIR}/{EVAL_META_FILE}"
         shutil.rmtree(staging / PARTS_DIR, ignore_errors=True)

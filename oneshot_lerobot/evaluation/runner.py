@@ -1,4 +1,5 @@
-"""Rollouts: each planned episode on a fresh twin with a fresh policy, in parallel worker processes.
+"""Rollouts: each planned episode on a fresh twin with a fresh policy, as jobs of the one runner (`parallel.py`:
+local processes or Ray).
 
 Why fresh per episode: an episode's result must be a function of its plan (seed, ball count) and the policy folder
 alone, never of which episodes ran before it in the same process, so that 1 worker and 4 workers give the same
@@ -11,13 +12,19 @@ channels-first, agent_pos -> observation.state), plus the depth map as `observat
 preprocessor, `select_action`, its postprocessor, `.numpy()[0]` -> `env.step`. Anything with `reset()` and
 `select_action(batch)` can be evaluated (`PolicyAdapter`); a policy with a skill runtime also reports the active
 skill per step and, at the end, its per-skill outcomes and F/T mass estimates.
+
+A worker writes its episode (the one-episode rollout dataset and the video) into a temporary folder of its own and
+returns the files as bytes with the metrics: the driver unpacks them into its staging folder. Nothing assumes the
+driver's folders are visible to the worker (a Ray worker may run on another node).
 """
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
+import io
 import os
+import shutil
+import tarfile
+import tempfile
 import shutil
 import sys
 import time
@@ -28,6 +35,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..constants import CAMERA, CONTROL_RATE, depth_key
+from ..errors import OneShotError
+from ..parallel import RunnerConfig, run_jobs
 from .metrics import EpisodeMetrics, EpisodePlan, MetricsTracker
 from .rollout_dataset import NO_SKILL, RolloutWriter
 from .suite import EvalSuite
@@ -36,7 +45,7 @@ from .video import EpisodeVideo, video_name
 # a worker renders off-screen and runs single-threaded (identical arithmetic whatever the worker count); whether the
 # hub is reachable is the caller's decision (the CLI's), which spawned workers inherit with the environment
 WORKER_ENV = {"MUJOCO_GL": "egl", "SVT_LOG": "1", "OMP_NUM_THREADS": "1"}
-WORKER_STOP_S = 10.0  # s a stopped worker gets to exit before it is killed
+PART_DIR = "part"  # inside an episode's file bundle: its one-episode rollout dataset
 
 
 class EvalError(OneShotError, ValueError):
@@ -140,29 +149,75 @@ class EvalSetup:
     skill_vocab: tuple[str, ...]
     repo_id: str
     task: str
-    parts_dir: str
-    videos_dir: str
     vcodec: str = "libsvtav1"
     fps: int = int(CONTROL_RATE)
     rollouts: bool = True  # write every frame into the rollout dataset (off: metrics only, for benchmarks)
 
 
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to run: its plan and the evaluation's setup (a job of the runner)."""
+
+    plan: EpisodePlan
+    setup: EvalSetup
+
+
 @dataclass
 class EpisodeOutcome:
     metrics: EpisodeMetrics
-    part: str | None  # its one-episode dataset (None when rollouts are off)
-    video: str | None
+    bundle: bytes | None  # tar of the episode's files: `part/` (its one-episode dataset) and its video, if any
+    video: str | None  # the video's file name inside the bundle
     histogram: Any
     frames: int
     unknown_skills: list[str] = field(default_factory=list)
 
+    def unpack(self, parts_dir: Path, videos_dir: Path) -> tuple[Path | None, Path | None]:
+        """Write the bundle's files where the driver keeps them: (the part's folder, the video's path)."""
+        part = video = None
+        if self.bundle is None:
+            return part, video
+        with tarfile.open(fileobj=io.BytesIO(self.bundle), mode="r:") as tar:
+            with tempfile.TemporaryDirectory(dir=parts_dir) as tmp:
+                tar.extractall(tmp, filter="data")
+                if (Path(tmp) / PART_DIR).is_dir():
+                    part = parts_dir / f"episode_{self.metrics.index:05d}"
+                    (Path(tmp) / PART_DIR).rename(part)
+                if self.video:
+                    video = videos_dir / self.video
+                    (Path(tmp) / self.video).rename(video)
+        return part, video
 
-def part_path(setup: EvalSetup, index: int) -> Path:
-    return Path(setup.parts_dir) / f"episode_{index:05d}"
+
+def describe_job(job: EpisodeJob) -> str:
+    return f"episode {job.plan.index} (seed {job.plan.seed}, {job.plan.n_balls} balls)"
 
 
-def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
-    """One episode: fresh env and policy, every frame into its own one-episode dataset, optionally filmed."""
+def _bundle(folder: Path) -> bytes | None:
+    """The files under `folder` as one uncompressed tar (videos and PNGs are compressed already)."""
+    entries = sorted(folder.iterdir())
+    if not entries:
+        return None
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:") as tar:
+        for entry in entries:
+            tar.add(entry, arcname=entry.name)
+    return buf.getvalue()
+
+
+def run_episode_job(job: EpisodeJob) -> EpisodeOutcome:
+    """The runner's job function: the episode in a temporary folder of the worker's, its files returned as bytes."""
+    scratch = Path(tempfile.mkdtemp(prefix="oneshot-episode-"))
+    try:
+        outcome = run_episode(job.plan, job.setup, scratch)
+        outcome.bundle = _bundle(scratch)
+        return outcome
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOutcome:
+    """One episode: fresh env and policy, every frame into its own one-episode dataset under `scratch`, optionally
+    filmed there too."""
     from ..twin.env import make_env
 
     t0 = time.perf_counter()
@@ -173,7 +228,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
                    container_shift=suite.container_shift_m, max_episode_steps=suite.max_episode_steps,
                    camera_every=suite.camera_every)
     writer = None
-    video = EpisodeVideo(Path(setup.videos_dir) / video_name(plan.index), fps=setup.fps) if plan.video else None
+    video = EpisodeVideo(scratch / video_name(plan.index), fps=setup.fps) if plan.video else None
     vocab = {name: i for i, name in enumerate(setup.skill_vocab)}
     unknown: set[str] = set()
     try:
@@ -181,7 +236,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
         adapter.reset()
         cam = env.sim.cfg.camera
         if setup.rollouts:
-            writer = RolloutWriter(part_path(setup, plan.index), setup.repo_id, setup.fps, cam.height, cam.width,
+            writer = RolloutWriter(scratch / PART_DIR, setup.repo_id, setup.fps, cam.height, cam.width,
                                    task=setup.task, vcodec=setup.vcodec)
         tracker = MetricsTracker(plan, setup.twin_cfg.source.position, setup.twin_cfg.target.position, env.sim.cfg,
                                  info)
@@ -216,9 +271,8 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup) -> EpisodeOutcome:
             video.close()
         env.close()
     metrics.wall_s = time.perf_counter() - t0
-    return EpisodeOutcome(metrics, str(part_path(setup, plan.index)) if writer is not None else None,
-                          str(video.path) if video else None, writer.histogram if writer is not None else None,
-                          metrics.steps, sorted(unknown))
+    return EpisodeOutcome(metrics, None, video.path.name if video else None,
+                          writer.histogram if writer is not None else None, metrics.steps, sorted(unknown))
 
 
 def _pin_threads() -> None:
@@ -269,61 +323,18 @@ def _no_op() -> None:
     pass
 
 
-def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, workers: int = 1,
-                 progress: bool = True) -> list[EpisodeOutcome]:
-    """All episodes, merged in episode order; `workers` > 1 runs them in that many spawned processes."""
-    from tqdm import tqdm
+def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, runner: RunnerConfig | None = None,
+                 progress: bool = True,
+                 on_result: Callable[[int, EpisodeOutcome], None] | None = None) -> list[EpisodeOutcome]:
+    """All episodes, in episode order, on the runner's backend (default: this process); `on_result` sees each
+    outcome as it arrives (the evaluator unpacks its files there)."""
+    jobs = [EpisodeJob(plan, setup) for plan in plans]
 
-    Path(setup.parts_dir).mkdir(parents=True, exist_ok=True)
-    Path(setup.videos_dir).mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=len(plans), desc="eval episodes", unit="ep", disable=not progress, dynamic_ncols=True)
-    outcomes: list[EpisodeOutcome] = []
+    def successes(done: list[EpisodeOutcome]) -> str:
+        return f"success {sum(o.metrics.success for o in done)}/{len(done)}"
 
-    def done(outcome: EpisodeOutcome) -> None:
-        outcomes.append(outcome)
-        ok = sum(o.metrics.success for o in outcomes)
-        bar.set_postfix_str(f"success {ok}/{len(outcomes)}")
-        bar.update(1)
-
-    try:
-        if workers <= 1 or len(plans) == 1:
-            _worker_init()
-            for plan in plans:
-                done(run_episode(plan, setup))
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-            pool = ProcessPoolExecutor(max_workers=min(workers, len(plans)), mp_context=mp.get_context("spawn"),
-                                       initializer=_worker_init)
-            try:
-                pending = {pool.submit(run_episode, plan, setup) for plan in plans}
-                while pending:
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        done(fut.result())
-            except BaseException:
-                _stop_pool(pool)
-                raise
-            pool.shutdown(wait=True)
-    finally:
-        bar.close()
-    return sorted(outcomes, key=lambda o: o.metrics.index)
-
-
-def _stop_pool(pool) -> None:
-    """After a failure or Ctrl-C: stop the workers now (episodes already queued to them would otherwise run to
-    their end) and wait until they are gone, so none writes into the staging folder the caller then removes."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # before shutdown() forgets them
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in processes:
-        if proc.is_alive():
-            proc.terminate()
-    for proc in processes:
-        proc.join(timeout=WORKER_STOP_S)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(timeout=WORKER_STOP_S)
+    return run_jobs(run_episode_job, jobs, runner, describe=describe_job, init=_worker_init, progress=progress,
+                    desc="eval episodes", unit="ep", postfix=successes, on_result=on_result)
 
 
 def plan_episodes(suite: EvalSuite, videos: int) -> list[EpisodePlan]:

@@ -82,7 +82,8 @@ def test_episode_plans_are_a_function_of_the_seed():
 # ------------------------------------------------------------------------------------------------ scripted rollouts
 @pytest.fixture(scope="module")
 def scripted_runs(tmp_path_factory):
-    """The same two tiny episodes evaluated with 1 and with 2 worker processes (a scripted policy: hold still)."""
+    """The same two tiny episodes evaluated with 1 and with 2 worker processes and on a local Ray instance of 2 CPUs
+    (a scripted policy: hold still)."""
     from oneshot_lerobot.evaluation import evaluate
     from oneshot_lerobot.evaluation.suite import EvalSuite
 
@@ -91,10 +92,10 @@ def scripted_runs(tmp_path_factory):
     suite = EvalSuite(name="tiny", episodes=SCRIPTED_EPISODES, seed=3, container_shift_m=0.02, ball_count=(25, 35),
                       max_episode_steps=SCRIPTED_STEPS, camera_every=2).validate()
     runs = {}
-    for workers in (1, 2):
-        out = root / f"w{workers}"
-        runs[workers] = evaluate(policy, out, suite=suite, workers=workers, videos=1, progress=False,
-                                 policy_factory=hold_factory)
+    for key, workers, backend in ((1, 1, "process"), (2, 2, "process"), ("ray", 2, "ray")):
+        out = root / f"run_{key}"
+        runs[key] = evaluate(policy, out, suite=suite, workers=workers, backend=backend, videos=1, progress=False,
+                             policy_factory=hold_factory)
     return runs
 
 
@@ -121,17 +122,26 @@ def test_eval_info_has_lerobot_keys_and_task_metrics(scripted_runs):
     assert any("success rate 0.0%" in line for line in result.lines())
 
 
-def test_result_does_not_depend_on_the_worker_count(scripted_runs):
+def test_result_does_not_depend_on_the_worker_count_or_backend(scripted_runs):
+    """Same jobs, same results: 1 and 2 processes and Ray give identical per-episode numbers and rollout data."""
     import pandas as pd
 
     def episodes(result):
         return [{k: v for k, v in ep.items() if k not in ("video_path", "wall_s")} for ep in result.info["per_episode"]]
 
-    assert episodes(scripted_runs[1]) == episodes(scripted_runs[2])
-    tables = [pd.read_parquet(r.out / "rollouts" / "data" / "chunk-000" / "file-000.parquet") for r in
-              (scripted_runs[1], scripted_runs[2])]
-    for key in ("observation.state", "action", "next.reward", "episode_index"):
-        assert np.array_equal(np.stack(tables[0][key].to_numpy()), np.stack(tables[1][key].to_numpy())), key
+    runs = [scripted_runs[1], scripted_runs[2], scripted_runs["ray"]]
+    assert "ray" in runs[2].info["oneshot"]["backend"]
+    assert episodes(runs[0]) == episodes(runs[1]) == episodes(runs[2])
+    tables = [pd.read_parquet(r.out / "rollouts" / "data" / "chunk-000" / "file-000.parquet") for r in runs]
+    for key in ("observation.state", "action", "next.reward", "episode_index", "observation.depth.kinect"):
+        first = tables[0][key].to_numpy()
+        for other in tables[1:]:
+            if key == "observation.depth.kinect":  # PNG bytes of the lossless depth
+                assert [d["bytes"] for d in first] == [d["bytes"] for d in other[key].to_numpy()], key
+            else:
+                assert np.array_equal(np.stack(first), np.stack(other[key].to_numpy())), key
+    videos = [sorted((r.out / "videos").glob("*.mp4")) for r in runs]
+    assert all(len(v) == 1 for v in videos)
 
 
 def test_rollout_dataset_loads_with_the_declared_features(scripted_runs):
@@ -270,17 +280,20 @@ def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
         "except KeyboardInterrupt:\n"
         "    sys.exit(130)\n"
     )
-    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1"}
+    scratch = tmp_path / "scratch"  # the workers' own temporary folders (TMPDIR) where their episodes are written
+    scratch.mkdir()
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1", "TMPDIR": str(scratch)}
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO_ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline and not list(tmp_path.glob(".out.partial-*/out/_episodes/episode_*")):
+    while time.time() < deadline and len(list(scratch.glob("oneshot-episode-*/part"))) < 2:
         time.sleep(0.2)
-    assert list(tmp_path.glob(".out.partial-*/out/_episodes/episode_*")), "the rollouts never started"
+    assert len(list(scratch.glob("oneshot-episode-*/part"))) == 2, "the two workers never started their episodes"
     time.sleep(1.0)
     t0 = time.time()
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
     assert time.time() - t0 < 20  # s: the workers were stopped, not waited for
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy", "scratch"]
+    assert not list(scratch.glob("oneshot-episode-*")), "a stopped worker left its episode behind"
