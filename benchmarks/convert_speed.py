@@ -19,15 +19,17 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")  # a script decides its process's environment (the library never does)
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # local datasets only, as the CLI's `convert`
 os.environ.setdefault("SVT_LOG", "1")
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from oneshot_lerobot.constants import NS_PER_S  # noqa: E402 - after the path to the checkout
+
 CACHE = REPO / "benchmarks" / "results"
 GOAL_RATIO = 1.3
-S = 1_000_000_000
+S = NS_PER_S
 EPOCH = 1_767_225_600 * S
 
 
@@ -39,11 +41,11 @@ def twin_frames():
     if cache.exists():
         z = np.load(cache)
         return z["rgb"], z["depth"]
+    import mujoco
+
     from oneshot_lerobot.twin.demonstrator import make_demo_plan
     from oneshot_lerobot.twin.recorder import demo_config, human_hold
     from oneshot_lerobot.twin.sim import TwinSim
-
-    import mujoco
 
     cfg = demo_config(0)
     sim = TwinSim(cfg)
@@ -131,8 +133,9 @@ def limit_seconds(bag: Path, rgb, frames: int) -> tuple[float, float]:
 def convert_seconds(bags: list[Path], out: Path, workers: int) -> tuple[float, int]:
     from oneshot_lerobot.bags.convert import convert_bags
     from oneshot_lerobot.bags.recipe import load_recipe
+    from oneshot_lerobot.resources import TWIN_RECIPE
 
-    recipe = load_recipe(REPO / "datasets" / "recipes" / "twin_kinect.yaml")
+    recipe = load_recipe(TWIN_RECIPE)
     t0 = time.perf_counter()
     summary = convert_bags(bags, recipe, out, workers=workers, overwrite=True, quiet=True)
     return time.perf_counter() - t0, summary.frames

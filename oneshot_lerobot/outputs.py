@@ -18,6 +18,8 @@ from pathlib import Path
 from .constants import PARTIAL_INFIX
 from .errors import OutputExistsError
 
+PREVIOUS_SUFFIX = ".previous"  # the replaced output, moved into the staging folder and removed with it
+
 
 def refuse_existing(out: Path, *, overwrite: bool, what: str = "output") -> None:
     """Raise `OutputExistsError` (one line, the flag to pass) when `out` exists and may not be replaced."""
@@ -30,13 +32,6 @@ def _readable_as_umask_allows(path: Path) -> None:
     mask = os.umask(0)
     os.umask(mask)
     os.chmod(path, (0o777 if path.is_dir() else 0o666) & ~mask)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    elif path.exists() or path.is_symlink():
-        path.unlink()
 
 
 @contextlib.contextmanager
@@ -55,10 +50,16 @@ def atomic_output(out: str | Path, *, overwrite: bool = False, what: str = "outp
         if not (staged.exists() or staged.is_symlink()):
             raise RuntimeError(f"atomic_output: nothing was written at {staged} for {out}")
         _readable_as_umask_allows(staged)
+        previous = staging / f"{out.name}{PREVIOUS_SUFFIX}"
         if out.exists() or out.is_symlink():
             refuse_existing(out, overwrite=overwrite, what=what)  # appeared while we worked
-            _remove(out)
-        os.replace(staged, out)
+            os.replace(out, previous)  # aside, not deleted: a failure of the next rename puts it back
+        try:
+            os.replace(staged, out)
+        except BaseException:
+            if previous.exists() or previous.is_symlink():
+                os.replace(previous, out)
+            raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

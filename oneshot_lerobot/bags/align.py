@@ -8,13 +8,12 @@ was old. Episodes are trimmed to the span where every required stream has a fres
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 from dataclasses import dataclass
 
 import numpy as np
 
-NS_PER_S = 1_000_000_000
+from ..constants import NS_PER_S
+from ..errors import OneShotError
 
 
 class AlignmentError(OneShotError, ValueError):

@@ -16,19 +16,15 @@ ROS2 alike; they differ in field names such as ``CameraInfo.K`` vs ``.k`` and in
   point at ``wrench``, ``pose`` or a custom type without code.
 * **Joints.** ``JointState`` name order may change between messages (and publishers may send subsets), so
   values are merged by name into the recipe's joint order, NaN where a joint is absent.
-* **TF.** :class:`TfBuffer` keeps the latest transform of every edge and composes chains through the tree in
-  either direction.
+* **TF** lives in :mod:`oneshot_lerobot.bags.tf` (the buffer of the tree's latest transforms).
 
 Units are SI: metres, radians, nanoseconds (depth in millimetres, as the ROS 16-bit convention and LeRobot depth
-videos use). Quaternions are (x, y, z, w).
+videos use).
 """
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 import dataclasses
-import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -37,13 +33,15 @@ from typing import Any, Final
 import cv2
 import numpy as np
 
+from ..constants import NS_PER_S
+from ..errors import OneShotError
+
 __all__ = [
     "DEPTH_ENCODINGS",
     "NO_DEPTH",
     "RGB_ENCODINGS",
     "CameraIntrinsics",
     "DecodeError",
-    "TfBuffer",
     "decode_camera_info",
     "decode_depth_mm",
     "decode_rgb",
@@ -51,9 +49,9 @@ __all__ = [
     "flatten",
     "header_stamp_ns",
     "joint_values",
+    "time_ns",
 ]
 
-NS_PER_S: Final[int] = 1_000_000_000
 MM_PER_M: Final[float] = 1000.0
 NO_DEPTH: Final[int] = 0
 """Depth value meaning "no reading" (ROS convention for 16-bit depth images)."""
@@ -103,14 +101,6 @@ CLASSVAR_PREFIX: Final[str] = "ClassVar"
 
 JOINT_FIELDS: Final[tuple[str, ...]] = ("position", "velocity", "effort")
 
-POSE_SIZE: Final[int] = 7
-"""x y z qx qy qz qw."""
-IDENTITY_ROTATION: Final[tuple[float, float, float, float]] = (0.0, 0.0, 0.0, 1.0)
-QUATERNION_MIN_NORM: Final[float] = 1e-6
-"""Shorter quaternions carry no rotation; tf2 rejects them too."""
-ROS1_FRAME_PREFIX: Final[str] = "/"
-"""ROS1 frame ids may start with '/'; tf2 strips it, so ``/world`` and ``world`` are one frame."""
-
 
 class DecodeError(OneShotError, ValueError):
     """A message that cannot be decoded as asked; the one-line message says what and what to do."""
@@ -130,11 +120,11 @@ def header_stamp_ns(msg: Any) -> int | None:
     stamp = getattr(header, "stamp", None)
     if stamp is None:
         return None
-    stamp_ns = _time_ns(stamp)
+    stamp_ns = time_ns(stamp)
     return stamp_ns or None
 
 
-def _time_ns(stamp: Any) -> int:
+def time_ns(stamp: Any) -> int:
     """``builtin_interfaces/Time`` (ROS1 time is deserialized into the same type) in ns."""
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
@@ -576,184 +566,3 @@ def joint_values(msg: Any, joints: Sequence[str], field: str = "position") -> np
         if i is not None:
             out[j] = vector[i]
     return out
-
-
-# ---------------------------------------------------------------------------------------------- tf
-
-
-@dataclass(frozen=True)
-class _Edge:
-    """Latest transform of one tree edge: pose of ``child`` in ``parent``."""
-
-    parent: str
-    stamp_ns: int
-    translation: tuple[float, float, float]
-    rotation: tuple[float, float, float, float]  # unit quaternion x y z w
-    static: bool
-
-
-_Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
-
-
-class TfBuffer:
-    """The latest transform of every edge of a TF tree, with chain lookups.
-
-    As in tf2, each child frame has one parent (a child re-published under another parent is moved there),
-    leading ``/`` of ROS1 frame ids is dropped, and transforms with a zero or non-finite quaternion are
-    rejected (counted in :attr:`rejected`). Unlike tf2 there is no interpolation: :meth:`lookup` composes the
-    latest transform of each edge, and :meth:`stamp_of` tells how old the oldest of them is.
-    """
-
-    def __init__(self) -> None:
-        """Start empty."""
-        self._edges: dict[str, _Edge] = {}  # by child frame
-        self.rejected: int = 0
-
-    @staticmethod
-    def edges_in(msg: Any) -> set[tuple[str, str]]:
-        """``(parent, child)`` pairs a ``tf2_msgs/TFMessage`` carries."""
-        return {(_frame(t.header.frame_id), _frame(t.child_frame_id)) for t in msg.transforms}
-
-    def add(self, msg: Any, *, static: bool) -> None:
-        """Take the transforms of a ``tf2_msgs/TFMessage`` (``static``: from ``/tf_static``, never stale).
-
-        An edge keeps its newest transform by header stamp; an older one arriving later is ignored.
-        """
-        for stamped in msg.transforms:
-            child = _frame(stamped.child_frame_id)
-            translation = _vec3(stamped.transform.translation)
-            rotation = _unit_quaternion(stamped.transform.rotation)
-            if rotation is None or not all(math.isfinite(c) for c in translation):
-                self.rejected += 1
-                continue
-            stamp_ns = _time_ns(stamped.header.stamp)
-            old = self._edges.get(child)
-            if old is not None and not static and not old.static and stamp_ns < old.stamp_ns:
-                continue
-            self._edges[child] = _Edge(_frame(stamped.header.frame_id), stamp_ns, translation, rotation, static)
-
-    @property
-    def frames(self) -> set[str]:
-        """Every frame seen (as parent or child)."""
-        return set(self._edges) | {edge.parent for edge in self._edges.values()}
-
-    def lookup(self, parent: str, child: str) -> np.ndarray | None:
-        """Latest pose of ``child`` in ``parent``: (7,) float64 x y z qx qy qz qw, or None if not connected."""
-        chain = self._chain(_frame(parent), _frame(child))
-        if chain is None:
-            return None
-        up, down = chain
-        # parent -> common ancestor is the inverse of the upward edges; ancestor -> child composes downward.
-        pose: _Pose = ((0.0, 0.0, 0.0), IDENTITY_ROTATION)
-        for edge in up:
-            pose = _compose(pose, _invert((edge.translation, edge.rotation)))
-        for edge in reversed(down):
-            pose = _compose(pose, (edge.translation, edge.rotation))
-        translation, rotation = pose
-        return np.array([*translation, *rotation], dtype=np.float64)
-
-    def stamp_of(self, parent: str, child: str) -> int | None:
-        """The conservative stamp (ns) of :meth:`lookup`: the oldest header stamp among the edges it composes.
-
-        Static edges never go stale, so they only count when the chain has nothing else: the stamp is the oldest
-        among the non-static edges, or, for a chain of static edges only, the oldest static stamp (such a chain
-        is valid at every time; :meth:`is_static` tells).
-
-        Returns:
-            None when ``parent`` and ``child`` are not connected (or are one frame: no edge is composed).
-        """
-        chain = self._chain(_frame(parent), _frame(child))
-        if chain is None:
-            return None
-        edges = [*chain[0], *chain[1]]
-        dynamic = [edge.stamp_ns for edge in edges if not edge.static]
-        stamps = dynamic or [edge.stamp_ns for edge in edges]
-        return min(stamps) if stamps else None
-
-    def is_static(self, parent: str, child: str) -> bool:
-        """Whether ``parent`` and ``child`` are connected through static edges only."""
-        chain = self._chain(_frame(parent), _frame(child))
-        return chain is not None and all(edge.static for edge in (*chain[0], *chain[1]))
-
-    def _chain(self, parent: str, child: str) -> tuple[list[_Edge], list[_Edge]] | None:
-        """Edges from ``parent`` up to the common ancestor, and from ``child`` up to it (None: not connected)."""
-        if parent == child:
-            return ([], []) if parent in self.frames else None
-        up_parent = self._ancestry(parent)
-        up_child = self._ancestry(child)
-        depth_of = {frame: i for i, (frame, _edge) in enumerate(up_parent)}
-        for j, (frame, _edge) in enumerate(up_child):
-            if frame in depth_of:
-                i = depth_of[frame]
-                up = [edge for _frame_id, edge in up_parent[1 : i + 1]]
-                down = [edge for _frame_id, edge in up_child[1 : j + 1]]
-                return up, down
-        return None
-
-    def _ancestry(self, frame: str) -> list[tuple[str, _Edge | None]]:
-        """``frame`` and its ancestors to the root, each with the edge leading *down* to the previous one."""
-        path: list[tuple[str, _Edge | None]] = [(frame, None)]
-        seen = {frame}
-        edge = self._edges.get(frame)
-        while edge is not None and edge.parent not in seen:  # a cycle in bad data stops the walk
-            path.append((edge.parent, edge))
-            seen.add(edge.parent)
-            edge = self._edges.get(edge.parent)
-        return path
-
-
-def _frame(frame_id: str) -> str:
-    return str(frame_id).lstrip(ROS1_FRAME_PREFIX)
-
-
-def _vec3(v: Any) -> tuple[float, float, float]:
-    return (float(v.x), float(v.y), float(v.z))
-
-
-def _unit_quaternion(q: Any) -> tuple[float, float, float, float] | None:
-    x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if not math.isfinite(norm) or norm < QUATERNION_MIN_NORM:
-        return None
-    return (x / norm, y / norm, z / norm, w / norm)
-
-
-def _quat_multiply(
-    a: tuple[float, float, float, float], b: tuple[float, float, float, float]
-) -> tuple[float, float, float, float]:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
-def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Rotate ``v`` by unit quaternion ``q`` (v' = v + 2w(u x v) + 2u x (u x v), u = q.xyz)."""
-    qx, qy, qz, qw = q
-    vx, vy, vz = v
-    tx = 2.0 * (qy * vz - qz * vy)
-    ty = 2.0 * (qz * vx - qx * vz)
-    tz = 2.0 * (qx * vy - qy * vx)
-    return (
-        vx + qw * tx + (qy * tz - qz * ty),
-        vy + qw * ty + (qz * tx - qx * tz),
-        vz + qw * tz + (qx * ty - qy * tx),
-    )
-
-
-def _compose(a: _Pose, b: _Pose) -> _Pose:
-    """Pose ``b`` (expressed in the frame of ``a``) composed onto ``a``: T_a * T_b."""
-    (at, aq), (bt, bq) = a, b
-    rotated = _rotate(aq, bt)
-    return ((at[0] + rotated[0], at[1] + rotated[1], at[2] + rotated[2]), _quat_multiply(aq, bq))
-
-
-def _invert(pose: _Pose) -> _Pose:
-    translation, (x, y, z, w) = pose
-    conjugate = (-x, -y, -z, w)
-    t = _rotate(conjugate, translation)
-    return ((-t[0], -t[1], -t[2]), conjugate)

@@ -65,7 +65,7 @@ class DepthHistogram:
         self.hi = max(self.hi, int(depth_mm.max()))
         self.frames += 1
 
-    def merge(self, other: "DepthHistogram") -> None:
+    def merge(self, other: DepthHistogram) -> None:
         self.counts += other.counts
         self.frames += other.frames
         self.lo, self.hi = min(self.lo, other.lo), max(self.hi, other.hi)

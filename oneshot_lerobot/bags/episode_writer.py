@@ -12,24 +12,24 @@ are kept raw until a frame takes them and decoded once; memory holds only the la
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..constants import NS_PER_S, POSE_XYZW_NAMES, depth_key, image_key
+from ..dataset_io.writing import ImageStats, stop_dataset_writers, wait_for_encoder
+from ..errors import OneShotError
 from .align import AlignmentError, StreamTiming, alignment_from_index
+from .clocks import BagClock
 from .recipe import Recipe, StreamSpec
 
-NS_PER_S = 1_000_000_000
 MIN_DELIVERY_BOUND_NS = NS_PER_S // 2  # header-stamped samples are assumed to arrive within 0.5 s (or 2x the worst skew seen)
 TF_TYPE = "tf2_msgs/msg/TFMessage"
-TF_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")  # pose of child in parent, quaternion x y z w
+TF_NAMES = POSE_XYZW_NAMES  # pose of child in parent, quaternion x y z w
 CATEGORY_UNKNOWN = -1
 EXTRINSICS_PARENTS = ("world", "map", "odom", "base_link", "base")  # frames a camera's extrinsics are given in
-IMAGE_KEY_PREFIXES = ("observation.images.", "observation.depth.")
 
 
 class ConversionError(OneShotError, ValueError):
@@ -59,12 +59,16 @@ class _Series:
     ptr: int = -1  # index of the sample held at the current frame
     ended: bool = False
     max_skew: int = 0  # ns, largest log - header seen: how late a sample stamped t can still arrive
+    foreign_clock: bool = False  # stamped on a header clock that is not the log clock (e.g. simulation time)
 
     def final_at(self, t: int, cursor: int) -> bool:
         """Can no sample stamped at or before t still arrive? Yes once one stamped after t has, or once the read
-        cursor (log time) is past t by more than this stream's delivery delay (or the stream ended)."""
+        cursor (log time) is past t by more than this stream's delivery delay (or the stream ended). On a foreign
+        clock the cursor says nothing (simulation time need not run at wall-clock rate): only a later sample does."""
         if self.ended or (self.stamps and self.stamps[-1] > t):
             return True
+        if self.foreign_clock:
+            return False
         delay = 0 if self.stamp == "log" else max(MIN_DELIVERY_BOUND_NS, 2 * self.max_skew)
         return cursor > t + delay
 
@@ -81,9 +85,12 @@ class _Series:
 class BagToDataset:
     """Streams one bag into a LeRobot dataset created on the first frame (when every stream's layout is known)."""
 
-    def __init__(self, bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vcodec: str, progress=None) -> None:
+    def __init__(self, bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vcodec: str, progress=None,
+                 clock: BagClock | None = None) -> None:
         self.bag, self.recipe, self.root, self.repo_id, self.vcodec = bag, recipe, root, repo_id, vcodec
         self.progress = progress
+        self.clock = clock  # None: probed when the bag opens
+        self.image_stats: dict[str, ImageStats] = {}
         self.ds = None
         self.features: dict[str, dict] = {}
         self.series: list[_Series] = []
@@ -98,8 +105,8 @@ class BagToDataset:
         self._window: tuple[int | None, int | None] | None = None
         self._windows_pending: list[tuple[int | None, int | None]] = []
         self._marker_start: int | None = None
-        self._cursor = 0
-        self._bag_start = 0
+        self._cursor = 0  # log time of the message being read
+        self._bag_start = 0  # the bag's first log time, on the alignment clock: the origin of spans and time ranges
 
     # ------------------------------------------------------------------------------------------ the pass
     def run(self) -> None:
@@ -116,13 +123,18 @@ class BagToDataset:
             stop_dataset_writers(self.ds)
 
     def _run(self) -> None:
-        from .decoders import TfBuffer, decode_camera_info, decode_string, flatten, header_stamp_ns, joint_values
+        from .decoders import decode_camera_info, decode_string, flatten, header_stamp_ns, joint_values
         from .reader import check_types, deserialize, opened_bag
+        from .tf import TfBuffer
 
         recipe = self.recipe
         with opened_bag(self.bag, recipe.msg_definitions) as reader:
             self.topics_in_bag = {c.topic: c.msgtype for c in reader.connections}
             present = {c.topic for c in reader.connections if getattr(c, "msgcount", 1) > 0}
+            if self.clock is None:
+                from .convert import probe_clocks
+
+                self.clock = probe_clocks(reader, recipe, self.bag)
             self._build_series(present)
             wanted = {s.topic for s in self.series} | {c.info for c in recipe.cameras if c.info} | (
                 {recipe.episodes.marker_topic} if recipe.episodes.marker_topic else set())
@@ -131,8 +143,9 @@ class BagToDataset:
                 wanted |= {t for t, m in self.topics_in_bag.items() if m == TF_TYPE and t.endswith("tf_static")}
             wanted &= present
             check_types(reader, wanted)
-            self._bag_start = int(reader.start_time)
+            self._bag_start = int(reader.start_time) - self.clock.offset_ns
             self._init_windows()
+            self._set_progress_total(int(reader.duration))
             by_topic: dict[str, list[_Series]] = {}
             for s in self.series:
                 by_topic.setdefault(s.topic, []).append(s)
@@ -141,7 +154,7 @@ class BagToDataset:
             tf_topics = {t for t in wanted if self.topics_in_bag[t] == TF_TYPE}
             conns = [c for c in reader.connections if c.topic in wanted]
             for conn, log_ns, raw in reader.messages(connections=conns):
-                self._cursor = log_ns
+                self._cursor = log_ns - self.clock.offset_ns  # on the alignment clock
                 topic = conn.topic
                 targets = by_topic.get(topic, ())
                 if targets and targets[0].kind is not None:  # an image: stamp now, decode when a frame takes it
@@ -161,7 +174,7 @@ class BagToDataset:
                     if topic in info_topics and info_topics[topic] not in self.intrinsics:
                         self.intrinsics[info_topics[topic]] = decode_camera_info(msg).to_dict()
                     if topic == recipe.episodes.marker_topic:
-                        self._marker(decode_string(msg), log_ns)
+                        self._marker(decode_string(msg), self._cursor)
                     if topic in tf_topics:
                         tf.add(msg, static=topic.endswith("tf_static"))
                     for s in targets:
@@ -177,6 +190,23 @@ class BagToDataset:
             raise ConversionError(f"{self.bag}: no frame where every required stream has data: nothing to convert")
         if self.ds is not None:
             self.ds.finalize()
+        total = getattr(self.progress, "total", None)
+        if total is not None and total != self.progress.n:  # the span estimate was an upper bound: end at n of n
+            self.progress.total = self.progress.n
+            self.progress.refresh()
+
+    def _set_progress_total(self, duration_ns: int) -> None:
+        """Frames the bag's span holds (the episode windows', for a time-range split), known from its index."""
+        reset = getattr(self.progress, "reset", None)
+        if reset is None:
+            return
+        fps = self.recipe.fps
+        if self.recipe.episodes.split == "time_ranges":
+            end_s = duration_ns / NS_PER_S
+            total = sum(int((min(b, end_s) - a) * fps) + 1 for a, b in self.recipe.episodes.time_ranges if a < end_s)
+        else:
+            total = duration_ns * fps // NS_PER_S + 1
+        reset(total=max(int(total), 1))
 
     def _camera_extrinsics(self, tf) -> None:
         """Each camera's pose (optical frame from its CameraInfo) in the first root frame found in /tf_static."""
@@ -190,17 +220,19 @@ class BagToDataset:
 
     # ------------------------------------------------------------------------------------------ samples
     def _build_series(self, present: set[str]) -> None:
+        foreign = self.clock is not None and self.clock.aligned_on != "log"
         for cam in self.recipe.cameras:
             for kind, img in (("rgb", cam.rgb), ("depth", cam.depth)):
                 if img is None or img.topic not in present:
                     continue
-                key = f"observation.images.{cam.name}" if kind == "rgb" else f"observation.depth.{cam.name}"
+                key = image_key(cam.name) if kind == "rgb" else depth_key(cam.name)
                 self.series.append(_Series(key, img.topic, img.stamp, img.max_age, cam.required,
-                                           msgtype=self.topics_in_bag[img.topic], camera=cam.name, kind=kind))
+                                           msgtype=self.topics_in_bag[img.topic], camera=cam.name, kind=kind,
+                                           foreign_clock=foreign))
         for spec in self.recipe.streams:
             if spec.topic in present:
                 self.series.append(_Series(spec.key, spec.topic, spec.stamp, spec.max_age, spec.required,
-                                           msgtype=self.topics_in_bag[spec.topic], spec=spec))
+                                           msgtype=self.topics_in_bag[spec.topic], spec=spec, foreign_clock=foreign))
 
     def _sample(self, s: _Series, msg, msgtype: str, log_ns: int, tf, header_stamp_ns, flatten, joint_values,
                 decode_string) -> None:
@@ -331,6 +363,7 @@ class BagToDataset:
                 for i in [i for i in s.pending_raw if i < s.ptr]:
                     del s.pending_raw[i]  # dropped: no frame took it
                 if s.kind == "rgb":
+                    self.image_stats[s.key].add(image)
                     row[s.key] = image
                 else:
                     self.histograms[s.key].add(image)
@@ -342,7 +375,7 @@ class BagToDataset:
                 else:
                     fill = CATEGORY_UNKNOWN if dtype == np.int64 else np.nan
                     row[s.key] = np.full(len(s.names or ()), fill, dtype=dtype)
-        _wait_for_encoder(self.ds)
+        wait_for_encoder(self.ds)
         self.ds.add_frame(row)
         self._episode_frames.append(t)
         if self.progress is not None:
@@ -380,6 +413,7 @@ class BagToDataset:
                     raise ConversionError(f"{s.topic}: images are {w}x{h}; the AV1 encoder (libsvtav1) needs at least "
                                           f"{SVTAV1_MIN_SIDE} px a side: pass --vcodec h264")
                 self.features[s.key] = {"dtype": "video", "shape": (h, w, c), "names": ["height", "width", "channels"]}
+                self.image_stats[s.key] = ImageStats(c)
             elif s.kind == "depth":
                 self.features[s.key] = depth_feature(*s.shape)
                 self.histograms[s.key] = DepthHistogram()
@@ -396,7 +430,6 @@ class BagToDataset:
 
 DEPTH_WRITER_THREADS = 2  # 16-bit PNG encoding of depth runs beside the main loop
 SVTAV1_MIN_SIDE = 32  # px: SVT-AV1 crashes (SIGFPE) on tiny frames (seen at 10x8; 64x48 encodes)
-ENCODER_POLL_S = 0.002  # s between checks of a full video encoder queue
 
 
 def _vec(v) -> list[float]:
@@ -425,33 +458,4 @@ def _raw_header_stamp(reader, conn, raw, deserialize, header_stamp_ns) -> int | 
     return header_stamp_ns(deserialize(reader, conn, raw))
 
 
-def _wait_for_encoder(ds) -> None:
-    """Back-pressure on LeRobot's streaming video encoder.
-
-    LeRobot 0.4.4's StreamingVideoEncoder drops a frame (with a warning) when its queue is full, which suits a live
-    camera but would silently lose data here: a converter reading from disk is faster than the encoder, so it waits
-    until the queue has room instead."""
-    import time
-
-    encoder = getattr(ds, "_streaming_encoder", None)
-    queues = getattr(encoder, "_frame_queues", None) or {}
-    for q in queues.values():
-        while q.full():
-            time.sleep(ENCODER_POLL_S)
-
-
-def stop_dataset_writers(ds) -> None:
-    """Stop a LeRobotDataset's streaming-encoder and image-writer threads (best effort, while already failing), so
-    nothing keeps writing into a folder the caller is about to remove."""
-    encoder = getattr(ds, "_streaming_encoder", None)
-    for call in (getattr(encoder, "cancel_episode", None), getattr(encoder, "close", None)):
-        if call is not None:
-            try:
-                call()
-            except Exception:  # noqa: BLE001 - best effort while already failing
-                pass
-    if getattr(ds, "image_writer", None) is not None:
-        try:
-            ds.stop_image_writer()
-        except Exception:  # noqa: BLE001
-            pass
+__all__ = ["BagToDataset", "ConversionError", "stop_dataset_writers"]

@@ -29,8 +29,6 @@ Times are integer nanoseconds; ``reader.messages()`` yields the bag's log (recor
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 import re
 from collections.abc import Collection, Iterator, Sequence
 from contextlib import contextmanager
@@ -43,6 +41,8 @@ from rosbags.interfaces import Connection, Nodetype
 from rosbags.interfaces.typing import Fielddefs, Typesdict
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
+
+from ..errors import OneShotError
 
 __all__ = [
     "BagReadError",

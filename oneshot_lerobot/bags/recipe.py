@@ -5,7 +5,7 @@ a value may get before it is no longer held, and whether the stream is required;
 the task string; the fps; and how a bag splits into episodes. Every key is checked: an unknown key or a wrong type
 is an error that names the key (a typo must not silently drop a stream).
 
-Example (the twin's Kinect cell ships as `datasets/recipes/twin_kinect.yaml`):
+Example (the twin's Kinect cell ships as `oneshot_lerobot/resources/recipes/twin_kinect.yaml`):
 
     version: 1
     fps: 30
@@ -27,23 +27,25 @@ Example (the twin's Kinect cell ships as `datasets/recipes/twin_kinect.yaml`):
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from ..constants import ACTION, DEFAULT_FPS, GROUND_TRUTH_PREFIX, image_key
+from ..errors import OneShotError
+from ..yaml_files import load_yaml
+
 RECIPE_VERSION = 1
 STAMP_SOURCES = ("header", "log")
 SPLITS = ("whole", "time_ranges", "marker")
 DTYPES = ("float32", "float64", "int64", "category")
 DEFAULT_MAX_AGE = 0.1  # s a held value stays valid
-DEFAULT_FPS = 30
-POLICY_PREFIXES = ("observation.", "action")
+POLICY_PREFIXES = ("observation.", ACTION)
 # keys outside observation.* / action are kept for evaluation but never reach a policy
-EVAL_ONLY_PREFIX = "ground_truth."
+EVAL_ONLY_PREFIX = GROUND_TRUTH_PREFIX
+SHIPPED_HINT = "shipped recipes are in oneshot_lerobot/resources/recipes/, e.g. twin_kinect.yaml"
 
 
 class RecipeError(OneShotError, ValueError):
@@ -229,7 +231,7 @@ def parse_recipe(data: Any, source: str = "<memory>") -> Recipe:
     if not isinstance(streams_raw, list):
         raise c.fail("streams", f"expected a list, got {type(streams_raw).__name__}")
     streams = tuple(_parse_stream(c, i, s) for i, s in enumerate(streams_raw))
-    keys = [s.key for s in streams] + [f"observation.images.{cam.name}" for cam in cameras]
+    keys = [s.key for s in streams] + [image_key(cam.name) for cam in cameras]
     dupes = {k for k in keys if keys.count(k) > 1}
     if dupes:
         raise c.fail("streams", f"feature {sorted(dupes)[0]!r} is defined twice")
@@ -328,14 +330,7 @@ def _parse_stream(c: _Checker, i: int, raw: Any) -> StreamSpec:
 def load_recipe(path: str | Path) -> Recipe:
     """Read and validate a recipe file; `RecipeError` names the file and key on any problem."""
     p = Path(path)
-    if not p.is_file():
-        raise RecipeError(f"{p}: no such recipe file (shipped recipes are under datasets/recipes/)")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "?"
-        raise RecipeError(f"{p}: {where}: not valid YAML ({getattr(exc, 'problem', exc)})") from exc
+    data = load_yaml(p, what="recipe", error=RecipeError, hint=SHIPPED_HINT)
     recipe = parse_recipe(data, str(p))
     # msg definition paths are relative to the recipe file
     if recipe.msg_definitions:

@@ -6,10 +6,10 @@ rest of the pipeline reads (ROS1 ``.bag``, ROS2 MCAP, ROS2 SQLite3), without a R
 0.11 can write all three, but leaves a few things to the caller, which this wrapper settles once:
 
 * **Crash safety.** ``rosbags`` writers refuse an existing target and, on an error, leave a half-written,
-  index-less bag behind. :class:`BagWriter` writes into a hidden temporary sibling
-  (``.<name>.partial-<random>/``) and renames the finished bag onto the target only on a clean exit of the
-  ``with`` block. On any exception (``KeyboardInterrupt`` included) the temporary is deleted and the target is
-  untouched; with ``overwrite=True`` an existing bag is replaced only at that final rename, so a crash keeps it.
+  index-less bag behind. :class:`BagWriter` writes through the project's ``outputs.atomic_output``: into a hidden
+  temporary sibling (``.<name>.partial-<random>/``), renamed onto the target only on a clean exit of the ``with``
+  block. On any exception (``KeyboardInterrupt`` included) the temporary is deleted and the target is untouched;
+  with ``overwrite=True`` an existing bag (file or folder) is replaced only at that final rename.
 * **Type stores.** ROS1 messages are serialized with ``Stores.ROS1_NOETIC`` (which lacks
   ``tf2_msgs/msg/TFMessage``; it is registered here, its MD5 matches the real ROS1 type) and ROS2 messages
   with ``Stores.ROS2_HUMBLE``. The two differ in field names (``CameraInfo.K`` vs ``.k``) and in
@@ -28,12 +28,9 @@ rad (or m for prismatic joints), velocities in rad/s (m/s), efforts in N*m (N).
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
+import contextlib
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +54,10 @@ from rosbags.rosbag2 import Writer as Rosbag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from ..constants import NS_PER_S
+from ..errors import OutputExistsError
+from ..outputs import atomic_output
+
 __all__ = [
     "DEFAULT_DISTORTION",
     "DEFAULT_LATCHED_TOPICS",
@@ -72,9 +73,6 @@ BagFormat = Literal["ros1", "mcap", "sqlite3"]
 
 _FORMATS: Final[frozenset[str]] = frozenset(get_args(BagFormat))
 
-NS_PER_S: Final[int] = 1_000_000_000
-"""Nanoseconds per second (ROS time is split into ``sec`` and ``nanosec``)."""
-
 ROSBAG2_VERSION: Final[Literal[9]] = 9
 """rosbag2 metadata version written; the ``rosbags`` 0.11 writer only offers 8 or 9 (no Humble-era 5)."""
 
@@ -82,12 +80,6 @@ ROS1_STORE: Final[Stores] = Stores.ROS1_NOETIC
 ROS2_STORE: Final[Stores] = Stores.ROS2_HUMBLE
 
 DEFAULT_LATCHED_TOPICS: Final[tuple[str, ...]] = ("/tf_static",)
-
-PARTIAL_INFIX: Final[str] = ".partial-"
-"""Temporary sibling of a bag being written: ``.<name>.partial-<random>``."""
-
-_OLD_PREFIX: Final[str] = ".old-"
-"""Inside the temporary sibling, the replaced bag is parked under this prefix during an overwrite."""
 
 LATCHED_QOS_DEPTH: Final[int] = 1
 """History depth of the latched (static TF) QoS profile, as ``tf2_ros.StaticTransformBroadcaster`` offers."""
@@ -146,7 +138,7 @@ _TF_MESSAGE_MSG: Final[str] = "geometry_msgs/TransformStamped[] transforms\n"
 """ROS1 definition of ``tf2_msgs/TFMessage`` (absent from ``Stores.ROS1_NOETIC``)."""
 
 
-class BagExistsError(OneShotError, FileExistsError):
+class BagExistsError(OutputExistsError):
     """The target bag already exists and ``overwrite`` was not requested."""
 
     def __init__(self, path: Path) -> None:
@@ -236,7 +228,7 @@ class BagWriter:
         self._types = self._typestore.types
         self._serialize = self._typestore.serialize_ros1 if self._ros1 else self._typestore.serialize_cdr
         self._writer: Rosbag1Writer | Rosbag2Writer | None = None
-        self._staging: Path | None = None
+        self._output: contextlib.AbstractContextManager[Path] | None = None  # the atomic_output being written
         self._connections: dict[str, Connection] = {}
         self._last_log_ns: dict[str, int] = {}
         self._seq: dict[str, int] = {}
@@ -245,15 +237,14 @@ class BagWriter:
     # ------------------------------------------------------------------ lifecycle
 
     def __enter__(self) -> BagWriter:
-        """Create the temporary sibling and open the underlying ``rosbags`` writer in it."""
+        """Open the underlying ``rosbags`` writer on a staged path of ``atomic_output``."""
         if self._entered:
             raise RuntimeError("a BagWriter writes one bag; create a new one instead of re-entering it")
         self._entered = True
-        parent = self.path.parent
-        parent.mkdir(parents=True, exist_ok=True)
-        self._staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}{PARTIAL_INFIX}", dir=parent))
+        output = atomic_output(self.path, overwrite=self.overwrite, what="bag")
+        staged = output.__enter__()
+        self._output = output
         try:
-            staged = self._staging / self.path.name
             if self._ros1:
                 writer: Rosbag1Writer | Rosbag2Writer = Rosbag1Writer(staged)
             else:
@@ -261,8 +252,8 @@ class BagWriter:
                 writer = Rosbag2Writer(staged, version=ROSBAG2_VERSION, storage_plugin=plugin)
             writer.open()
             self._writer = writer
-        except BaseException:
-            self._discard()
+        except BaseException as exc:
+            self._discard(exc)
             raise
         return self
 
@@ -274,51 +265,32 @@ class BagWriter:
     ) -> None:
         """Finish and publish the bag on a clean exit; otherwise delete everything written."""
         if exc_type is not None:
-            self._discard()
+            self._discard(exc_val)
             return
         try:
             writer, self._writer = self._writer, None
             if writer is not None:
                 writer.close()
-            self._commit()
-        except BaseException:
-            self._discard()
+        except BaseException as exc:
+            self._discard(exc)
             raise
+        output, self._output = self._output, None
+        if output is not None:
+            output.__exit__(None, None, None)  # the rename onto ``path``
 
-    def _commit(self) -> None:
-        """Rename the finished bag onto ``path`` (replacing an old one if allowed) and drop the sibling."""
-        assert self._staging is not None
-        staged = self._staging / self.path.name
-        if _lexists(self.path):
-            if not self.overwrite:
-                raise BagExistsError(self.path)
-            parked = self._staging / f"{_OLD_PREFIX}{self.path.name}"
-            os.rename(self.path, parked)
-            try:
-                os.rename(staged, self.path)
-            except BaseException:
-                try:
-                    os.rename(parked, self.path)
-                except BaseException:
-                    self._staging = None  # keep the sibling on disk: it holds the only copy of the old bag
-                    raise
-                raise
-        else:
-            os.rename(staged, self.path)
-        staging, self._staging = self._staging, None
-        shutil.rmtree(staging, ignore_errors=True)
-
-    def _discard(self) -> None:
-        """Abort the underlying writer and remove the temporary sibling; never touches ``path``."""
+    def _discard(self, exc: BaseException | None) -> None:
+        """Abort the underlying writer and let ``atomic_output`` remove the staging folder; never touches ``path``."""
         writer, self._writer = self._writer, None
         if writer is not None:
             try:
                 writer.abort()
             except Exception:  # noqa: BLE001 - cleanup must go on; the original error is what matters
                 pass
-        staging, self._staging = self._staging, None
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
+        output, self._output = self._output, None
+        if output is not None:
+            error = exc if exc is not None else RuntimeError("bag writing failed")
+            with contextlib.suppress(BaseException):
+                output.__exit__(type(error), error, error.__traceback__)
 
     # ------------------------------------------------------------------ public writers
 

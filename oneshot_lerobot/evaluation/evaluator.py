@@ -206,7 +206,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
         }
         if rollouts:
             merge_rollouts([parts[i] for i in sorted(parts)], staging / ROLLOUTS_DIR, repo_id,
-                           [o.histogram for o in outcomes], eval_meta)
+                           [o.histogram for o in outcomes], [o.image_stats for o in outcomes], eval_meta)
             info["oneshot"]["eval_meta"] = f"{ROLLOUTS_DIR}/{EVAL_META_FILE}"
         shutil.rmtree(staging / PARTS_DIR, ignore_errors=True)
         from .._util import json_default

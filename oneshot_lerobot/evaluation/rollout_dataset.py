@@ -23,6 +23,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..bags.depth import DepthHistogram, depth_feature, depth_frame_value, write_depth_stats
+from ..dataset_io.writing import (ImageStats, merge_datasets, stop_dataset_writers, wait_for_encoder,
+                                  write_dataset_card, write_image_stats)
 
 from ..constants import (ACTION, ACTION_NAMES, CAMERA, DEFAULT_TASK, DEPTH_KEY, DONE, EVAL_META_FILE, OBS_STATE,
                          REWARD, RGB_KEY, SKILL_INDEX, STATE_NAMES, SUCCESS)
@@ -58,6 +60,7 @@ class RolloutWriter:
         self.root = Path(root)
         self.task = task
         self.histogram = DepthHistogram()
+        self.image_stats = ImageStats()
         self.frames = 0
         self.ds = LeRobotDataset.create(repo_id, fps, rollout_features(height, width), root=self.root,
                                         robot_type="baxter_twin", use_videos=True, vcodec=vcodec,
@@ -65,11 +68,10 @@ class RolloutWriter:
 
     def add(self, obs: dict, action: np.ndarray, reward: float, done: bool, success: bool, skill_index: int) -> None:
         """One frame: the observation the action was chosen from, the action, and what followed it."""
-        from ..bags.episode_writer import _wait_for_encoder  # back-pressure: never let LeRobot drop a frame
-
         depth = obs["depth"][CAMERA]
         self.histogram.add(depth)
-        _wait_for_encoder(self.ds)
+        self.image_stats.add(obs["pixels"][CAMERA])
+        wait_for_encoder(self.ds)  # back-pressure: never let LeRobot drop a frame
         self.ds.add_frame({
             STATE_KEY: np.asarray(obs["agent_pos"], dtype=np.float32),
             RGB_KEY: obs["pixels"][CAMERA],
@@ -87,39 +89,27 @@ class RolloutWriter:
         self.ds.save_episode()
 
     def finalize(self) -> None:
-        """Mandatory: writes the parquet footers (without it the dataset does not load), then true depth stats."""
+        """Mandatory: writes the parquet footers (without it the dataset does not load), then true depth and RGB
+        statistics (LeRobot 0.4.4's streaming encoder writes an RGB std of ~0: `dataset_io.writing`)."""
         self.ds.finalize()
         if self.histogram.frames:
             write_depth_stats(self.root, {DEPTH_KEY: self.histogram})
+        write_image_stats(self.root, {RGB_KEY: self.image_stats})
 
     def abort(self) -> None:
         """Stop LeRobot's encoder and image-writer threads so nothing writes into a folder about to be removed."""
-        from ..bags.episode_writer import stop_dataset_writers
-
         stop_dataset_writers(self.ds)
 
 
 def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: Sequence[DepthHistogram],
-                   eval_meta: dict[str, Any]) -> Path:
-    """Join one-episode datasets (in the order given) into the dataset `out`, with exact depth statistics and the
-    evaluation's metadata in `meta/eval.json`. The parts are consumed."""
+                   image_stats: Sequence[ImageStats], eval_meta: dict[str, Any]) -> Path:
+    """Join one-episode datasets (in the order given) into the dataset `out`, with exact depth and RGB statistics,
+    the evaluation's metadata in `meta/eval.json` and a dataset card. The parts are consumed."""
     out = Path(out)
     if len(parts) == 1:
         Path(parts[0]).rename(out)
     else:
-        import functools
-        import types
-
-        import tqdm as tqdm_module
-        from lerobot.datasets import aggregate
-
-        saved = aggregate.tqdm
-        aggregate.tqdm = types.SimpleNamespace(tqdm=functools.partial(tqdm_module.tqdm, disable=True))  # no bar per merge
-        try:
-            aggregate.aggregate_datasets([repo_id] * len(parts), repo_id, roots=[Path(p) for p in parts],
-                                         aggr_root=out)
-        finally:
-            aggregate.tqdm = saved
+        merge_datasets(parts, out, repo_id)
         for p in parts:
             shutil.rmtree(p, ignore_errors=True)
     merged = DepthHistogram()
@@ -127,10 +117,32 @@ def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: S
         merged.merge(h)
     if merged.frames:
         write_depth_stats(out, {DEPTH_KEY: merged})
+    rgb = ImageStats()
+    for stats in image_stats:
+        rgb.merge(stats)
+    write_image_stats(out, {RGB_KEY: rgb})
     from .._util import json_default
 
     (out / EVAL_META_FILE).write_text(json.dumps(eval_meta, indent=1, default=json_default))
+    write_dataset_card(out, repo_id=repo_id, provenance=rollout_provenance(eval_meta),
+                       description=f"Rollouts of a one-shot policy on the MuJoCo twin (`oneshot eval`): "
+                                   f"{len(eval_meta.get('episodes', []))} episode(s), one per trial.",
+                       tags=("rollouts", "mujoco-twin"))
     return out
+
+
+def rollout_provenance(eval_meta: dict[str, Any]) -> list[str]:
+    """The card's provenance lines of a rollout dataset: the policy, mode, suite, and each episode's outcome."""
+    lines = [f"policy: `{eval_meta.get('policy')}` (mode `{eval_meta.get('mode')}`)",
+             f"made by {eval_meta.get('tool')}; per-episode metadata in `{EVAL_META_FILE}`"]
+    suite = eval_meta.get("suite") or {}
+    if suite:
+        lines.append("suite: " + ", ".join(f"{k}={v}" for k, v in suite.items() if k not in ("description",)))
+    for ep in eval_meta.get("episodes", []):
+        lines.append(f"  episode {ep.get('episode_index')}: seed {ep.get('seed')}, {ep.get('n_balls')} balls, "
+                     f"transferred {ep.get('transferred_g')} g, spilled {ep.get('spilled_g')} g, "
+                     f"success {ep.get('success')}")
+    return lines
 
 
 def skill_vocabulary(extra: Sequence[str] = ()) -> list[str]:

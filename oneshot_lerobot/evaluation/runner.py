@@ -167,7 +167,8 @@ class EpisodeOutcome:
     metrics: EpisodeMetrics
     bundle: bytes | None  # tar of the episode's files: `part/` (its one-episode dataset) and its video, if any
     video: str | None  # the video's file name inside the bundle
-    histogram: Any
+    histogram: Any  # the episode's depth histogram (exact depth statistics of the merged dataset)
+    image_stats: Any  # the episode's RGB statistics (dataset_io.writing.ImageStats)
     frames: int
     unknown_skills: list[str] = field(default_factory=list)
 
@@ -272,7 +273,8 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
         env.close()
     metrics.wall_s = time.perf_counter() - t0
     return EpisodeOutcome(metrics, None, video.path.name if video else None,
-                          writer.histogram if writer is not None else None, metrics.steps, sorted(unknown))
+                          writer.histogram if writer is not None else None,
+                          writer.image_stats if writer is not None else None, metrics.steps, sorted(unknown))
 
 
 def _pin_threads() -> None:

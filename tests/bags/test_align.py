@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from oneshot_lerobot.bags.align import AlignmentError, StreamTiming, align, check_monotonic, frame_times, valid_span
+from oneshot_lerobot.bags.align import (
+    AlignmentError,
+    StreamTiming,
+    align,
+    check_monotonic,
+    frame_times,
+    valid_span,
+)
 
 S = 1_000_000_000
 

@@ -5,18 +5,16 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from oneshot_lerobot.bags.convert import convert_bags, sha256_of
-from oneshot_lerobot.bags.recipe import Recipe, load_recipe, parse_recipe
+from oneshot_lerobot.bags.recipe import load_recipe
 from tests.conftest import REPO_ROOT, SHARED_FIXTURES, small_config
 
 TWIN_RECIPE = REPO_ROOT / "datasets" / "recipes" / "twin_kinect.yaml"

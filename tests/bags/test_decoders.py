@@ -27,7 +27,6 @@ from oneshot_lerobot.bags.decoders import (
     NO_DEPTH,
     CameraIntrinsics,
     DecodeError,
-    TfBuffer,
     decode_camera_info,
     decode_depth_mm,
     decode_rgb,
@@ -37,6 +36,7 @@ from oneshot_lerobot.bags.decoders import (
     joint_values,
 )
 from oneshot_lerobot.bags.reader import deserialize, opened_bag
+from oneshot_lerobot.bags.tf import TfBuffer
 from oneshot_lerobot.bags.writer import BagFormat, BagWriter, Transform
 from tests.conftest import SHARED_FIXTURES
 

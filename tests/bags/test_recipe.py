@@ -51,7 +51,7 @@ def test_bad_recipes_name_the_key(mutate, fragment):
 def test_unparsable_yaml_names_the_line(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text("fps: 30\ntask: [unclosed\n")
-    with pytest.raises(RecipeError, match=r"bad.yaml: line \d+: not valid YAML"):
+    with pytest.raises(RecipeError, match=r"bad.yaml: recipe is not valid YAML at line \d+"):
         load_recipe(p)
 
 

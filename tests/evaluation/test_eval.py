@@ -173,6 +173,12 @@ def test_rollout_dataset_loads_with_the_declared_features(scripted_runs):
             "effort_j"} <= set(meta["episodes"][0])
     stats = json.loads((result.out / roll["root"] / "meta" / "stats.json").read_text())
     assert stats["observation.depth.kinect"]["max"][0][0][0] > 400  # exact mm statistics, not 8-bit ones
+    frames = np.stack([ds[i]["observation.images.kinect"].numpy() for i in range(0, ds.num_frames, 7)])
+    std = np.array(stats["observation.images.kinect"]["std"]).ravel()
+    assert np.all(std > 0.02)  # LeRobot 0.4.4's streaming stats say ~0 (uint8 overflow)
+    assert np.allclose(std, frames.astype(np.float64).std(axis=(0, 2, 3)), atol=0.01)
+    card = (result.out / roll["root"] / "README.md").read_text()
+    assert "Provenance" in card and "seed 3" in card and "LeRobot" in card
 
 
 def test_video_and_plot(scripted_runs):

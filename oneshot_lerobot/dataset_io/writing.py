@@ -1,0 +1,222 @@
+"""Writing LeRobot v3.0 datasets: what the project adds to LeRobot's `LeRobotDataset.create` / `add_frame` /
+`save_episode` / `finalize`, in one place for the converter and the rollout writer.
+
+- `wait_for_encoder`: back-pressure, so LeRobot's streaming video encoder never drops a frame.
+- `stop_dataset_writers`: stop LeRobot's encoder and image-writer threads before a failed output is removed.
+- `ImageStats` + `write_image_stats`: true RGB statistics in `meta/stats.json` (see the LeRobot 0.4.4 note below).
+- `write_dataset_card`: the `README.md` LeRobot's `push_to_hub` would write, plus the dataset's provenance.
+- `merge_datasets`: LeRobot's `aggregate_datasets`, with its progress bars off when the caller is quiet.
+
+Heavy modules (lerobot, huggingface_hub) are imported inside the functions that need them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from ..constants import DATASET_CARD_FILE
+
+__all__ = [
+    "ImageStats",
+    "merge_datasets",
+    "stop_dataset_writers",
+    "wait_for_encoder",
+    "write_dataset_card",
+    "write_image_stats",
+]
+
+STATS_FILE: Final = "meta/stats.json"  # LeRobot's STATS_PATH
+INFO_FILE: Final = "meta/info.json"  # LeRobot's INFO_PATH
+ENCODER_POLL_S: Final = 0.002  # s between checks of a full video encoder queue
+CARD_LICENSE: Final = "apache-2.0"  # what `LeRobotDataset.push_to_hub` writes by default
+CARD_TAGS: Final = ("oneshot-lerobot",)
+
+
+# ------------------------------------------------------------------------------------------------ LeRobot's threads
+def wait_for_encoder(ds: Any) -> None:
+    """Back-pressure on LeRobot's streaming video encoder; call before every `add_frame`.
+
+    LeRobot 0.4.4's `StreamingVideoEncoder.feed_frame` drops a frame (with a warning) when its queue is full, which
+    suits a live camera but would silently lose data here: a converter reading from disk (or a simulator) is
+    faster than the encoder, so it waits until every queue has room instead."""
+    encoder = getattr(ds, "_streaming_encoder", None)
+    queues = getattr(encoder, "_frame_queues", None) or {}
+    for q in queues.values():
+        while q.full():
+            time.sleep(ENCODER_POLL_S)
+
+
+def stop_dataset_writers(ds: Any) -> None:
+    """Stop a LeRobotDataset's streaming-encoder and image-writer threads (best effort, while already failing), so
+    nothing keeps writing into a folder the caller is about to remove."""
+    encoder = getattr(ds, "_streaming_encoder", None)
+    for call in (getattr(encoder, "cancel_episode", None), getattr(encoder, "close", None)):
+        if call is not None:
+            with contextlib.suppress(Exception):  # best effort while already failing
+                call()
+    if getattr(ds, "image_writer", None) is not None:
+        with contextlib.suppress(Exception):
+            ds.stop_image_writer()
+
+
+# ------------------------------------------------------------------------------------------------ RGB statistics
+# WHY (LeRobot 0.4.4, `lerobot/datasets/video_utils.py`, `_StreamingEncoderThread.run`): the streaming encoder feeds
+# the uint8 frames it encodes to `RunningQuantileStats.update`, whose `np.mean(batch**2)` squares in uint8 and wraps
+# around, so `meta/stats.json` gets an RGB std of ~0 (exactly 0.0 on the twin's images) and mean/std normalisation
+# in LeRobot's trainers divides by ~0. `ImageStats` accumulates exact per-channel histograms of the frames as they
+# are written and `write_image_stats` replaces those entries after `finalize()`. Drop both once LeRobot computes
+# them in float (check: a converted dataset's `observation.images.*` std in meta/stats.json is not ~0).
+PIXEL_LEVELS: Final = 256  # uint8
+PIXEL_SCALE: Final = 255.0  # LeRobot stores image statistics for pixels in [0, 1]
+IMAGE_STATS_STRIDE: Final = 2  # every 2nd pixel of every 2nd row: 1/4 of the pixels (LeRobot subsamples too)
+QUANTILES: Final = {
+    "q01": 0.01,
+    "q10": 0.10,
+    "q50": 0.50,
+    "q90": 0.90,
+    "q99": 0.99,
+}  # LeRobot's DEFAULT_QUANTILES
+
+
+class ImageStats:
+    """Exact per-channel histograms of uint8 RGB frames (every IMAGE_STATS_STRIDE-th pixel of each row and
+    column), mergeable across episodes and datasets; `stats()` gives LeRobot's layout."""
+
+    def __init__(self, channels: int = 3) -> None:
+        self.counts = np.zeros((channels, PIXEL_LEVELS), dtype=np.int64)
+        self.frames = 0
+
+    def add(self, rgb: np.ndarray) -> None:
+        """One (H, W, C) uint8 frame, as given to `add_frame`."""
+        image = np.asarray(rgb)
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != self.counts.shape[0]:
+            raise ValueError(
+                f"ImageStats takes (H, W, {self.counts.shape[0]}) uint8 frames, got {image.dtype} "
+                f"{image.shape}"
+            )
+        sample = image[::IMAGE_STATS_STRIDE, ::IMAGE_STATS_STRIDE]
+        for c in range(self.counts.shape[0]):
+            self.counts[c] += np.bincount(sample[..., c].ravel(), minlength=PIXEL_LEVELS)
+        self.frames += 1
+
+    def merge(self, other: ImageStats) -> None:
+        self.counts += other.counts
+        self.frames += other.frames
+
+    def stats(self) -> dict[str, list]:
+        """min/max/mean/std/q01..q99 per channel for pixels in [0, 1], each shaped (C, 1, 1) as LeRobot stores
+        image statistics, and `count` (frames, as LeRobot's `compute_episode_stats` counts images); {} if empty."""
+        total = self.counts.sum(axis=1)
+        if self.frames == 0 or not total.all():
+            return {}
+        levels = np.arange(PIXEL_LEVELS, dtype=np.float64)
+        mean = (self.counts * levels).sum(axis=1) / total
+        var = (self.counts * (levels[None, :] - mean[:, None]) ** 2).sum(axis=1) / total
+        cdf = np.cumsum(self.counts, axis=1) / total[:, None]
+        seen = self.counts > 0
+        out = {
+            "min": np.argmax(seen, axis=1).astype(np.float64),
+            "max": (PIXEL_LEVELS - 1 - np.argmax(seen[:, ::-1], axis=1)).astype(np.float64),
+            "mean": mean,
+            "std": np.sqrt(var),
+        }
+        for name, q in QUANTILES.items():
+            out[name] = np.array([float(np.searchsorted(cdf[c], q)) for c in range(cdf.shape[0])])
+        shaped: dict[str, list] = {k: (v / PIXEL_SCALE).reshape(-1, 1, 1).tolist() for k, v in out.items()}
+        shaped["count"] = [int(self.frames)]
+        return shaped
+
+
+def write_image_stats(root: str | Path, stats: Mapping[str, ImageStats]) -> None:
+    """Replace the entries of `stats`' features in `meta/stats.json` of the finalized dataset at `root` with
+    `ImageStats.stats()` (keeping only the statistic names LeRobot wrote there, plus the four basic ones)."""
+    path = Path(root) / STATS_FILE
+    current = json.loads(path.read_text()) if path.exists() else {}
+    for key, image_stats in stats.items():
+        new = image_stats.stats()
+        if not new:
+            continue
+        old = current.get(key, {})
+        current[key] = {
+            k: v for k, v in new.items() if not old or k in old or k in ("min", "max", "mean", "std", "count")
+        }
+    path.write_text(json.dumps(current, indent=4))
+
+
+# ------------------------------------------------------------------------------------------------ the dataset card
+def write_dataset_card(
+    root: str | Path,
+    *,
+    repo_id: str,
+    provenance: Sequence[str] = (),
+    description: str | None = None,
+    tags: Sequence[str] = (),
+    license: str | None = CARD_LICENSE,
+) -> Path:
+    """Write `README.md` into the dataset root: the card LeRobot's `push_to_hub` writes (LeRobot's
+    `create_lerobot_dataset_card`, with `meta/info.json` as the dataset structure), its description followed by a
+    "Provenance" list of `provenance` markdown lines (what the dataset was made from; a line indented by two spaces
+    nests under the one before). Returns the card's path."""
+    from lerobot.datasets.utils import create_lerobot_dataset_card
+
+    root = Path(root)
+    info = json.loads((root / INFO_FILE).read_text())
+    parts = [description.strip()] if description else []
+    if provenance:
+        items = [
+            f"{line[: len(line) - len(line.lstrip())]}- {line.lstrip()}" for line in provenance
+        ]  # indent: nest
+        parts.append("### Provenance\n\n" + "\n".join(items))
+    card = create_lerobot_dataset_card(
+        tags=[*CARD_TAGS, *tags],
+        dataset_info=info,
+        license=license,
+        repo_id=repo_id,
+        dataset_description="\n\n".join(parts),
+    )
+    out = root / DATASET_CARD_FILE
+    card.save(str(out))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ merging
+@contextlib.contextmanager
+def _aggregate_bars(show: bool) -> Iterator[None]:
+    """LeRobot 0.4.4's `aggregate_datasets` draws two tqdm bars per merge and has no switch for them; this is the
+    project's one place that turns them off (only for the duration of one merge; no global TQDM_DISABLE)."""
+    if show:
+        yield
+        return
+    import functools
+    import types
+
+    import tqdm as tqdm_module
+    from lerobot.datasets import aggregate
+
+    saved = aggregate.tqdm
+    aggregate.tqdm = types.SimpleNamespace(tqdm=functools.partial(tqdm_module.tqdm, disable=True))
+    try:
+        yield
+    finally:
+        aggregate.tqdm = saved
+
+
+def merge_datasets(
+    parts: Sequence[str | Path], out: str | Path, repo_id: str, *, progress: bool = False
+) -> Path:
+    """Join the datasets `parts` (in that order) into a new dataset at `out` with LeRobot's `aggregate_datasets`
+    (episodes renumbered, statistics merged by count). The parts are left in place."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    with _aggregate_bars(progress):
+        aggregate_datasets(
+            [repo_id] * len(parts), repo_id, roots=[Path(p) for p in parts], aggr_root=Path(out)
+        )
+    return Path(out)
