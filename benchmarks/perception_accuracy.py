@@ -101,8 +101,8 @@ def ground_truth(dataset: Path):
 def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
+    from oneshot_lerobot.geometry import rotation_angle, xyzw_to_wxyz
     from oneshot_lerobot.perception import TrackedEpisode, load_objects, track_episode
-    from oneshot_lerobot.perception.poses import rotation_angle_deg
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--demos", type=int, default=20)
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             tr = te[oid]
             g = gt[oid]
             pos = np.linalg.norm(tr.poses[:, :3] - g[:, :3], axis=1) * 1000.0
-            rot = rotation_angle_deg(tr.poses[:, 3:], g[:, 3:])
+            rot = np.degrees(rotation_angle(xyzw_to_wxyz(tr.poses[:, 3:]), xyzw_to_wxyz(g[:, 3:])))
             for k, v in (("pos", pos), ("rot", rot), ("status", tr.status), ("conf", tr.confidence)):
                 errs[oid][k].append(np.asarray(v))
             m = np.isin(tr.status, ("seen", "interpolated"))

@@ -53,7 +53,14 @@ def demo_dataset(seed: int) -> Path:
 def evaluate(root: Path) -> dict:
     import numpy as np
 
-    from oneshot_lerobot.learn import DEFAULT_OBJECTS, _container_geometry, _tool_id, ground_truth_phases, ground_truth_poses, load_episode
+    from oneshot_lerobot.learn import (
+        DEFAULT_OBJECTS,
+        _container_geometry,
+        _tool_id,
+        ground_truth_phases,
+        ground_truth_poses,
+        load_episode,
+    )
     from oneshot_lerobot.perception.objects import load_objects
     from oneshot_lerobot.perception.tracker import track_episode
     from oneshot_lerobot.pik.classifier import SkillClassifier

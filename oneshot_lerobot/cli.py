@@ -120,12 +120,56 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from .bags.convert import convert_bags
+    """Convert (or dry-run) the bags; with --json the summary is the only thing on stdout, even on an error."""
+    import contextlib
+    import json
 
-    recipe = _recipe_with_defs(args.recipe, args.msg_def)
-    summary = convert_bags([Path(b) for b in args.bags], recipe, Path(args.out), repo_id=args.repo_id,
-                           workers=args.workers, overwrite=args.overwrite, vcodec=args.vcodec, quiet=args.quiet)
-    print("\n".join(summary.lines()))
+    from .bags.batch import BatchFailed, dry_run_lines, stdout_for_json, summary_json
+    from .bags.convert import convert_bags, dry_run_bags
+    from .bags.discover import expand_bags
+    from .parallel import RunnerConfig
+
+    with stdout_for_json() if args.json else contextlib.nullcontext(sys.stdout) as real_stdout:
+        statuses: list = []
+        out = Path(args.out) if args.out else None
+        try:
+            if out is None and not args.dry_run:
+                raise UserError("--out is required (the dataset root folder to create), except with --dry-run")
+            runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+            bags, notes = expand_bags(args.bags)
+            for note in notes:
+                print(note, file=sys.stderr if args.json else sys.stdout)
+            recipe = _recipe_with_defs(args.recipe, args.msg_def)
+            if args.dry_run:
+                dry = dry_run_bags(bags, recipe, runner=runner, vcodec=args.vcodec, quiet=args.quiet)
+                if args.json:
+                    payload = summary_json(dry.statuses, out=None, repo_id=None, dry_run=True,
+                                           seconds=dry.seconds, alignments=dry.alignments)
+                    print(json.dumps(payload, indent=1), file=real_stdout)
+                else:
+                    print("\n".join(dry_run_lines(dry.statuses, dry.alignments)))
+                return EXIT_USAGE if dry.failed else 0
+            summary = convert_bags(bags, recipe, out, repo_id=args.repo_id, runner=runner, overwrite=args.overwrite,
+                                   vcodec=args.vcodec, quiet=args.quiet, skip_failed=args.skip_failed,
+                                   resume=args.resume)
+        except OneShotError as exc:  # BatchFailed says what became of every bag; nothing was written
+            if args.json:
+                statuses = exc.statuses if isinstance(exc, BatchFailed) else statuses
+                payload = summary_json(statuses, out=None, repo_id=args.repo_id, dry_run=args.dry_run,
+                                       error=" ".join(str(exc).split()))
+                print(json.dumps(payload, indent=1), file=real_stdout)
+            raise
+        if args.json:
+            payload = summary_json(summary.statuses, out=summary.out, repo_id=summary.repo_id, dry_run=False,
+                                   episodes=summary.episodes, frames=summary.frames, seconds=summary.seconds)
+            print(json.dumps(payload, indent=1), file=real_stdout)
+        else:
+            print("\n".join(summary.lines()))
+    if summary.failed:
+        print(f"oneshot convert: error: {len(summary.failed)} of {len(summary.statuses)} bag(s) did not convert "
+              f"({', '.join(s.bag for s in summary.failed)}); the dataset at {summary.out} holds the others",
+              file=sys.stderr)
+        return EXIT_USAGE
     return 0
 
 
@@ -256,13 +300,28 @@ def build_parser() -> argparse.ArgumentParser:
                                    "recipe's split) through LeRobot's own writer: RGB as video, depth lossless "
                                    "(16-bit PNG, exact mm), zero-order-hold alignment onto the fps grid with "
                                    "staleness bounds, provenance in meta/conversion.json.")
-    p.add_argument("bags", nargs="+", metavar="BAG")
+    p.add_argument("bags", nargs="+", metavar="BAG",
+                   help="ROS1 .bag, ROS2 bag folder (sqlite3/mcap), bare .mcap/.db3, or a folder of bags (the bags "
+                        "directly inside it, by name)")
     p.add_argument("--recipe", required=True, help="recipe YAML (see datasets/recipes/; `oneshot inspect --recipe-out` suggests one)")
-    p.add_argument("--out", required=True, help="dataset root folder to create")
+    p.add_argument("--out", default=None, help="dataset root folder to create (required except with --dry-run)")
     p.add_argument("--repo-id", default=None, help="dataset repo id (default local/<out folder name>)")
-    p.add_argument("--workers", type=int, default=1, help="bags converted in parallel processes (default 1)")
+    _add_runner_options(p, what="bags", default_workers="1")
     p.add_argument("--vcodec", default="libsvtav1", choices=("libsvtav1", "h264", "hevc"), help="RGB video codec (default libsvtav1)")
     p.add_argument("--msg-def", action="append", metavar="FILE", help=".msg/.idl file (or folder) for types the bag lacks; repeatable")
+    g = p.add_argument_group("many bags")
+    g.add_argument("--skip-failed", action="store_true",
+                   help="convert the bags that convert, list each one that did not with its reason, exit 2 if any "
+                        "failed (default: the first bad bag stops the run and nothing is written)")
+    g.add_argument("--resume", action="store_true",
+                   help="--out exists from a run that was cut off (or has fewer bags): keep its episodes, convert "
+                        "only the bags it does not hold (known by sha256) and append them")
+    g.add_argument("--dry-run", action="store_true",
+                   help="check the recipe against every bag and print what the conversion would make of each "
+                        "(frames; fresh/held/stale/missing frames and dropped samples per stream); write nothing")
+    g.add_argument("--json", action="store_true",
+                   help="print a machine-readable summary on stdout (per bag: status, reason, episodes, frames, "
+                        "sha256; totals; the output); progress and notes go to stderr")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_convert)

@@ -8,11 +8,8 @@ failure leaves no policy folder behind.
 
 from __future__ import annotations
 
-from .errors import OneShotError
-
 import json
 import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,17 +19,12 @@ import numpy as np
 
 from . import __version__
 from ._util import json_default_lenient
+from .errors import OneShotError
+from .outputs import atomic_output, refuse_existing
+from .policies.oneshot import policy_folder as pf
+from .resources import TWIN_OBJECTS
 
-SKILL_SEQUENCE_FILE = "skill_sequence.json"
-TRACKED_POSES_FILE = "tracked_poses.npz"
-CLASSIFIER_FILE = "skill_classifier.joblib"
-CLASSIFIER_TEXT = "skill_classifier.txt"
-REPORT_FILE = "learn_report.json"
-TIMELINE_FILE = "timeline.png"
-OBJECTS_COPY = "objects.yaml"
-CAMERA_FILE = "camera.json"  # the demo camera's intrinsics and extrinsics: the policy perceives with the same model
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OBJECTS = REPO_ROOT / "datasets" / "objects" / "twin_cell.yaml"
+DEFAULT_OBJECTS = TWIN_OBJECTS  # the twin cell's object database, shipped with the package
 POSE_SOURCES = ("perception", "ground_truth")
 GT_KEYS = {"tool": "ground_truth.scoop_pose", "source": "ground_truth.source_pose", "target": "ground_truth.target_pose"}
 
@@ -52,28 +44,19 @@ class EpisodeData:
 
 
 def load_episode(root: Path, episode: int) -> EpisodeData:
-    """An episode's columns straight from the dataset's parquet files (no video decoding), with its metadata."""
-    import pandas as pd
+    """An episode's non-video columns (no video decoding) with the dataset's metadata, through the project's one
+    dataset reader (`dataset_io.reading`, on LeRobot's `LeRobotDatasetMetadata`)."""
+    from .constants import CONVERSION_FILE
+    from .dataset_io.reading import load_episode_table, open_metadata, read_meta_json
 
     root = Path(root)
-    info_path = root / "meta" / "info.json"
-    if not info_path.is_file():
-        raise LearnError(f"{root} is not a LeRobot dataset (no meta/info.json): pass the folder `oneshot convert` wrote")
-    info = json.loads(info_path.read_text())
-    if not str(info.get("codebase_version", "")).startswith("v3"):
-        raise LearnError(f"{root}: dataset version {info.get('codebase_version')} is not LeRobot v3.x: reconvert it")
-    files = sorted((root / "data").glob("*/*.parquet"))
-    if not files:
-        raise LearnError(f"{root}: no data files under data/: the dataset is incomplete")
-    total = int(info.get("total_episodes", 0))
+    meta = open_metadata(root)
+    total = int(meta.total_episodes)
     if not 0 <= episode < total:
         raise LearnError(f"{root}: episode {episode} does not exist (the dataset has {total}: 0..{total - 1})")
-    columns = [k for k, v in info["features"].items() if v["dtype"] not in ("video", "image")]
-    frames = [pd.read_parquet(f, columns=columns, filters=[("episode_index", "==", episode)]) for f in files]
-    table = pd.concat(frames).sort_values("frame_index").reset_index(drop=True)
-    conv_path = root / "meta" / "conversion.json"
-    conversion = json.loads(conv_path.read_text()) if conv_path.is_file() else {}
-    return EpisodeData(root, episode, float(info["fps"]), table, conversion, info["features"])
+    table = load_episode_table(root, episode, meta=meta)
+    conversion = read_meta_json(root, CONVERSION_FILE, required=False) or {}
+    return EpisodeData(root, episode, float(meta.fps), table, conversion, dict(meta.features))
 
 
 def ground_truth_poses(ep: EpisodeData) -> dict[str, np.ndarray]:
@@ -105,13 +88,13 @@ class LearnResult:
             out.append("skill sequence (ground truth): " + " -> ".join(self.truth)
                        + ("   [match]" if self.truth == self.skills else "   [DIFFERENT]"))
         r = self.report
-        out.append(f"segments: " + ", ".join(f"{s['skill']} {s['t_start_s']:.2f}-{s['t_end_s']:.2f} s" for s in r["segments"]))
+        out.append("segments: " + ", ".join(f"{s['skill']} {s['t_start_s']:.2f}-{s['t_end_s']:.2f} s" for s in r["segments"]))
         if "boundary_error_frames" in r:
             out.append(f"against ground truth: boundary error median {r['boundary_error_frames']['median']:.1f} frames, "
                        f"frame F1 {r['frame_f1']:.3f}")
         out.append(f"classifier: decision tree, cross-validated accuracy {r['classifier']['cv_accuracy']:.3f} on "
                    f"{r['classifier']['n_examples']} a priori examples")
-        out.append(f"timeline plot: {self.out / TIMELINE_FILE}")
+        out.append(f"timeline plot: {self.out / pf.TIMELINE_FILE}")
         return out
 
 
@@ -122,8 +105,7 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
 
     t0 = time.perf_counter()
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"policy folder exists: {out} (pass --overwrite to replace it)")
+    refuse_existing(out, overwrite=overwrite, what="policy folder")
     if poses not in POSE_SOURCES:
         raise LearnError(f"poses={poses!r}: choose one of {', '.join(POSE_SOURCES)}")
     ep = load_episode(Path(dataset), episode)
@@ -173,38 +155,26 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
         report["frame_f1"] = frame_f1(inference.frame_labels(), truth_frames)
     if tracked is not None:
         report["tracking"] = tracked.summary() if hasattr(tracked, "summary") else {}
-    sequence = {
-        "format": "oneshot-lerobot skill sequence v1",
-        "task": ep.conversion.get("task"),
-        "fps": ep.fps,
-        "episode_index": episode,
-        "pose_source": poses,
-        "skills": [s.to_json(episode, ep.fps) for s in inference.steps],
-    }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    try:
-        (staging / SKILL_SEQUENCE_FILE).write_text(json.dumps(sequence, indent=1))
-        np.savez_compressed(staging / TRACKED_POSES_FILE, tool=tool, **{f"object_{k}": v for k, v in containers.items()},
-                            psi=inference.features.psi, phi=inference.features.phi, fps=ep.fps)
-        classifier.save(staging / CLASSIFIER_FILE)
-        (staging / CLASSIFIER_TEXT).write_text(classifier.describe())
-        shutil.copy(objects_path, staging / OBJECTS_COPY)
-        (staging / CAMERA_FILE).write_text(json.dumps(_camera(ep).to_dict(), indent=1))
+    sequence = inference.sequence(episode, task=ep.conversion.get("task"), pose_source=poses)
+    camera = _camera(ep).to_dict()
+    with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
+        staging.mkdir()
+        pf.write_skill_sequence(staging, sequence)
+        pf.write_tracked_poses(staging, tool, containers, psi=inference.features.psi, phi=inference.features.phi,
+                               fps=ep.fps)
+        classifier.save(staging / pf.CLASSIFIER_FILE)
+        (staging / pf.CLASSIFIER_TEXT_FILE).write_text(classifier.describe())
+        shutil.copy(objects_path, staging / pf.OBJECTS_FILE)
+        pf.write_camera(staging, camera)
         if tracked is not None and hasattr(tracked, "save"):
-            tracked.save(staging / "tracking")
+            tracked.save(staging / pf.TRACKING_DIR)
         report["seconds"] = round(time.perf_counter() - t0, 2)
-        (staging / REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default_lenient))
+        (staging / pf.LEARN_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default_lenient))
         from .pik.timeline import plot_timeline
 
-        plot_timeline(staging / TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
+        plot_timeline(staging / pf.TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
                       if phases else None)
         _write_lerobot_files(staging)
-        if out.exists():
-            shutil.rmtree(out)
-        staging.rename(out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     return LearnResult(out, inference.skills, truth, report)
 
 

@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -76,3 +75,22 @@ def test_learn_cli_bad_input(tmp_path, demo_dataset):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert not (tmp_path / "p").exists()
     assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+
+
+def test_learn_refuses_an_existing_folder_without_overwrite(tmp_path, demo_dataset):
+    from oneshot_lerobot.errors import OutputExistsError
+    from oneshot_lerobot.learn import learn
+
+    out = tmp_path / "policy"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    with pytest.raises(OutputExistsError, match="policy folder exists.*--overwrite"):
+        learn(demo_dataset, out, poses="ground_truth")
+    assert [p.name for p in out.iterdir()] == ["mine.txt"] and (out / "mine.txt").read_text() == "keep"
+
+
+def test_the_default_object_database_is_package_data():
+    from oneshot_lerobot import learn, resources
+
+    assert learn.DEFAULT_OBJECTS == resources.TWIN_OBJECTS and learn.DEFAULT_OBJECTS.is_file()
+    assert not hasattr(learn, "REPO_ROOT")

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from oneshot_lerobot.parallel import JobFailed, RunnerConfig, run_jobs
 from oneshot_lerobot.errors import UsageError
+from oneshot_lerobot.parallel import JobFailed, RunnerConfig, run_jobs
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,10 @@
 """`OneShotScoopingEnv`: the twin's LeRobot `EnvConfig` (type "oneshot_scooping"), so `lerobot-eval` can run it.
 
-    lerobot-eval --policy.path=policies/NAME --env.type=oneshot_scooping \
+    MUJOCO_GL=egl lerobot-eval --policy.path=policies/NAME --env.type=oneshot_scooping \
         --env.discover_packages_path=oneshot_lerobot --eval.n_episodes=4 --eval.batch_size=1 --output_dir=DIR
+
+(`MUJOCO_GL=egl` on a headless machine: MuJoCo picks its renderer at import and this package sets no environment
+variable; see `twin.rendering`.)
 
 `--env.discover_packages_path=oneshot_lerobot` makes LeRobot import `oneshot_lerobot` and each of its top-level
 subpackages, among them `oneshot_lerobot.envs` (this config, and the gym id) and `oneshot_lerobot.policies` (the
@@ -9,8 +12,9 @@ subpackages, among them `oneshot_lerobot.envs` (this config, and the gym id) and
 exists whenever the config class does; `package_name` names this package too, for LeRobot's fallback import.
 
 `lerobot-eval` builds the env with `gym.make(gym_id, disable_env_checker=..., **gym_kwargs)`; gym.make takes
-`max_episode_steps` itself (the TimeLimit wrapper that truncates at `episode_length`), and the rest reaches
-`ScoopingEnv.__init__`.
+`max_episode_steps` itself (the TimeLimit wrapper that truncates at `episode_length`: the env never truncates), and
+the rest reaches `ScoopingEnv.__init__`. Success reaches `lerobot-eval` through the vector env: its same-step
+autoreset stores the last step's info, whose `is_success` the env computes, as `info["final_info"]`.
 """
 
 from __future__ import annotations
@@ -21,21 +25,33 @@ from typing import Any
 
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
+from ..constants import (
+    ACTION,
+    ACTION_NAMES,
+    CAMERA,
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    CONTROL_RATE,
+    ENV_TYPE,
+    GYM_ID,
+    OBS_STATE,
+    STATE_NAMES,
+    image_key,
+)
 from ..twin.config import TwinConfig
+from ..twin.env import (
+    DEFAULT_MAX_EPISODE_STEPS,
+    MAX_CAMERA_EVERY,
+    MAX_CONTAINER_SHIFT,
+    OBS_TYPES,
+    register_gym,
+)
 
 MAX_EPISODE_LENGTH = 1800  # env steps: one minute at 30 Hz
 MAX_TABLE_COORDINATE = 0.5  # m: container centres must lie on the table
-from ..twin.env import (ACTION_NAMES, CONTROL_RATE, DEFAULT_MAX_EPISODE_STEPS, GYM_ID, MAX_CAMERA_EVERY, OBS_TYPES,
-                        STATE_NAMES, register_gym)
-
-ENV_TYPE = "oneshot_scooping"
 TASK = "Scooping-v0"
 PACKAGE = "oneshot_lerobot.envs"  # importing it registers GYM_ID
-CAMERA = "kinect"
-CAMERA_HEIGHT, CAMERA_WIDTH = 480, 640  # px, the twin's Kinect
-MAX_CONTAINER_SHIFT = 0.1  # m, the env's own bound on the per-episode container displacement
 DEFAULT_CONTAINER_SHIFT = 0.05  # m: evaluation moves each container by up to 5 cm from the demonstrated place
 DEFAULT_CAMERA_EVERY = 3  # env steps per camera frame: 10 Hz of a 30 Hz loop (rendering dominates a CPU step)
 
@@ -75,7 +91,7 @@ class OneShotScoopingEnv(EnvConfig):
         default_factory=lambda: {
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
-            f"pixels/{CAMERA}": f"{OBS_IMAGES}.{CAMERA}",
+            f"pixels/{CAMERA}": image_key(CAMERA),
         }
     )
 

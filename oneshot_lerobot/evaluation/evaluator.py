@@ -11,25 +11,23 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ..constants import DEFAULT_TASK, POLICY_MODES
 from ..outputs import atomic_output, refuse_existing
 from ..parallel import DEFAULT_BACKEND, RunnerConfig, default_workers
+from ..policies.oneshot import policy_folder as pf
 from .runner import EvalError
 from .suite import EvalSuite, load_suite
 
 ROLLOUTS_DIR = "rollouts"
 VIDEOS_DIR = "videos"
 PARTS_DIR = "_episodes"
-TRACKED_POSES_FILE = "tracked_poses.npz"
-CAMERA_FILE = "camera.json"
-SKILL_SEQUENCE_FILE = "skill_sequence.json"
-POLICY_CONFIG_FILE = "config.json"
 DEFAULT_VIDEOS = 2
 EVAL_META_FORMAT = "oneshot-lerobot eval rollouts v1"
 
@@ -57,36 +55,32 @@ def nominal_twin(policy_dir: Path):
     from ..twin.config import TwinConfig
 
     policy_dir = Path(policy_dir)
-    poses_path = policy_dir / TRACKED_POSES_FILE
+    poses_path = policy_dir / pf.TRACKED_POSES_FILE
     if not poses_path.is_file():
-        raise EvalError(f"{policy_dir} is not a policy folder (no {TRACKED_POSES_FILE}): pass the folder "
+        raise EvalError(f"{policy_dir} is not a policy folder (no {pf.TRACKED_POSES_FILE}): pass the folder "
                         "`oneshot learn` wrote (e.g. out/demo/policy)")
-    try:
-        with np.load(poses_path) as z:
-            tracks = {k: np.asarray(z[k], dtype=float) for k in ("object_source", "object_target") if k in z.files}
-    except Exception as exc:  # noqa: BLE001 - any unreadable npz is the same user problem
-        raise EvalError(f"{poses_path} is unreadable ({type(exc).__name__}): re-run `oneshot learn`") from None
+    tracks = pf.tracked_objects(pf.read_tracked_poses(policy_dir))
     cfg = TwinConfig()
     positions = {}
     for name in ("source", "target"):
-        track = tracks.get(f"object_{name}")
+        track = tracks.get(name)
         if track is None or track.ndim != 2 or track.shape[1] < 2 or not np.isfinite(track[:, :2]).any():
-            raise EvalError(f"{poses_path}: no tracked pose of the {name} container (object_{name}): the demo's "
-                            "container positions are unknown; re-run `oneshot learn` on a demo where both are seen")
-        xy = np.nanmedian(track[:, :2], axis=0)
+            raise EvalError(f"{poses_path}: no tracked pose of the {name} container ({pf.OBJECT_PREFIX}{name}): the "
+                            "demo's container positions are unknown; re-run `oneshot learn` on a demo where both are "
+                            "seen")
+        xy = np.nanmedian(np.asarray(track, dtype=float)[:, :2], axis=0)
         positions[name] = (round(float(xy[0]), 6), round(float(xy[1]), 6))
     cfg = cfg.replace(source=dataclasses.replace(cfg.source, position=positions["source"]),
                       target=dataclasses.replace(cfg.target, position=positions["target"]))
-    cam_path = policy_dir / CAMERA_FILE
-    if cam_path.is_file():
+    if (policy_dir / pf.CAMERA_FILE).is_file():
+        cam = pf.read_camera(policy_dir)
         try:
-            cam = json.loads(cam_path.read_text())
             K = np.asarray(cam["K"], dtype=float).reshape(3, 3)
             cfg = cfg.replace(camera=dataclasses.replace(cfg.camera, width=int(cam["width"]),
                                                          height=int(cam["height"]),
                                                          fx=float(K[0, 0]), fy=float(K[1, 1])))
         except (KeyError, ValueError, TypeError) as exc:
-            raise EvalError(f"{cam_path} is malformed ({exc}): re-run `oneshot learn`") from None
+            raise EvalError(f"{policy_dir / pf.CAMERA_FILE} is malformed ({exc}): re-run `oneshot learn`") from None
     return cfg.validate()
 
 
@@ -95,20 +89,7 @@ def _policy_mode(policy_dir: Path, mode: str | None) -> str:
         if mode not in POLICY_MODES:
             raise EvalError(f"--mode {mode!r}: choose one of {', '.join(POLICY_MODES)}")
         return mode
-    cfg_path = policy_dir / POLICY_CONFIG_FILE
-    try:
-        return str(json.loads(cfg_path.read_text()).get("mode", "skills")) if cfg_path.is_file() else "skills"
-    except json.JSONDecodeError:
-        raise EvalError(f"{cfg_path} is not valid JSON: re-run `oneshot learn`") from None
-
-
-def _skill_names(policy_dir: Path) -> list[str]:
-    path = policy_dir / SKILL_SEQUENCE_FILE
-    try:
-        seq = json.loads(path.read_text()) if path.is_file() else {}
-    except json.JSONDecodeError:
-        raise EvalError(f"{path} is not valid JSON: re-run `oneshot learn`") from None
-    return [str(s.get("skill") or s.get("name") or "") for s in seq.get("skills", []) if isinstance(s, dict)]
+    return pf.policy_mode(policy_dir)
 
 
 RUNTIME_PHASES = ("perceive", "replay", "done")  # what a skill runtime reports outside the sequence's skills
@@ -138,8 +119,8 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     if not policy_dir.is_dir():
         raise EvalError(f"policy folder {policy_dir} does not exist: pass the folder `oneshot learn` wrote "
                         "(e.g. out/demo/policy)")
-    if policy_factory is None and not (policy_dir / POLICY_CONFIG_FILE).is_file():
-        raise EvalError(f"{policy_dir} is not a policy folder (no {POLICY_CONFIG_FILE}): pass a folder written by "
+    if policy_factory is None and not (policy_dir / pf.CONFIG_FILE).is_file():
+        raise EvalError(f"{policy_dir} is not a policy folder (no {pf.CONFIG_FILE}): pass a folder written by "
                         "`oneshot learn` (PreTrainedPolicy.save_pretrained)")
     if videos < 0:
         raise EvalError(f"--videos {videos}: must be 0 or more")
@@ -149,7 +130,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     runner = RunnerConfig(backend, workers, ray_address)
     effective_mode = _policy_mode(policy_dir, mode)
     twin = nominal_twin(policy_dir)
-    seq_names = _skill_names(policy_dir)
+    seq_names = pf.skill_names(policy_dir) if (policy_dir / pf.SKILL_SEQUENCE_FILE).is_file() else []
     vocab = tuple(skill_vocabulary([*seq_names, *RUNTIME_PHASES]))
     if policy_factory is None:
         policy_factory = functools.partial(load_oneshot_policy, str(policy_dir.resolve()), mode)

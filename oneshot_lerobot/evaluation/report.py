@@ -11,8 +11,9 @@ of each `per_episode` entry and of `aggregated`, and the run's provenance is und
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -17,17 +17,36 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..bags.depth import DepthHistogram, depth_feature, depth_frame_value, write_depth_stats
-from ..dataset_io.writing import (ImageStats, merge_datasets, stop_dataset_writers, wait_for_encoder,
-                                  write_dataset_card, write_image_stats)
-
-from ..constants import (ACTION, ACTION_NAMES, CAMERA, DEFAULT_TASK, DEPTH_KEY, DONE, EVAL_META_FILE, OBS_STATE,
-                         REWARD, RGB_KEY, SKILL_INDEX, STATE_NAMES, SUCCESS)
+from ..constants import (
+    ACTION,
+    ACTION_NAMES,
+    CAMERA,
+    DEFAULT_TASK,
+    DEPTH_KEY,
+    DONE,
+    EVAL_META_FILE,
+    OBS_STATE,
+    REWARD,
+    RGB_KEY,
+    SKILL_INDEX,
+    STATE_NAMES,
+    SUCCESS,
+)
+from ..dataset_io.writing import (
+    ImageStats,
+    merge_datasets,
+    stop_dataset_writers,
+    wait_for_encoder,
+    write_dataset_card,
+    write_image_stats,
+)
 
 STATE_KEY = OBS_STATE
 SKILL_KEY = SKILL_INDEX

@@ -23,14 +23,14 @@ from __future__ import annotations
 import io
 import os
 import shutil
+import sys
 import tarfile
 import tempfile
-import shutil
-import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -108,10 +108,10 @@ class PolicyAdapter:
 
 def load_oneshot_policy(path: str, mode: str | None = None) -> PolicyAdapter:
     """`OneShotPolicy.from_pretrained(path)` with its saved pre/post processors, `mode` overriding the config's."""
-    from ..policies.oneshot.modeling_oneshot import OneShotPolicy  # noqa: F401 - registers the "oneshot" type
-
     import contextlib
     import io
+
+    from ..policies.oneshot.modeling_oneshot import OneShotPolicy  # noqa: F401 - registers the "oneshot" type
 
     kwargs = {}
     if mode is not None:
@@ -132,7 +132,9 @@ def _processors(policy, path: str):
     from lerobot.policies.factory import make_pre_post_processors
 
     overrides = {"device_processor": {"device": "cpu"}, "rename_observations_processor": {"rename_map": {}}}
-    if (Path(path) / "policy_preprocessor.json").is_file():
+    from ..policies.oneshot.policy_folder import has_preprocessor
+
+    if has_preprocessor(Path(path)):
         return make_pre_post_processors(policy.config, pretrained_path=path, preprocessor_overrides=overrides)
     from ..policies.oneshot.processor_oneshot import make_oneshot_pre_post_processors
 
@@ -305,8 +307,9 @@ def quiet_libraries() -> None:
     warnings.filterwarnings("ignore", message="The video decoding and encoding capabilities of torchvision")
     logging.getLogger().setLevel(logging.WARNING)
     try:
-        import datasets
         import lerobot.utils.utils as lerobot_utils
+
+        import datasets
 
         datasets.disable_progress_bars()
         # LeRobot's SuppressProgressBars turns datasets' bars back on when it exits: keep them off

@@ -51,11 +51,11 @@ class EvalSuite:
     camera_every: int = 1  # the camera renders every k-th step (the image is held between)
     source: str = "<defaults>"  # where it was read from, for messages
 
-    def replace(self, **changes: Any) -> "EvalSuite":
+    def replace(self, **changes: Any) -> EvalSuite:
         """A copy with CLI overrides applied, validated again (so `--episodes 0` is refused like a bad file)."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None}).validate()
 
-    def validate(self) -> "EvalSuite":
+    def validate(self) -> EvalSuite:
         where = self.source
         _int_in(where, "episodes", self.episodes, 1, MAX_EPISODES)
         _int_in(where, "seed", self.seed, 0, MAX_SEED)

@@ -52,7 +52,7 @@ class EpisodeVideo:
         self._container.close()
         self._container = None
 
-    def __enter__(self) -> "EpisodeVideo":
+    def __enter__(self) -> EpisodeVideo:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -8,38 +8,18 @@ z coordinate in the optical frame in mm (Kinect style; 0 = no reading), not the 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..constants import CONVERSION_FILE
+from ..dataset_io.reading import read_meta_json
+from ..geometry import matrix_from_pose_xyzw, pose_xyzw_from_matrix, quat_normalize
 from .errors import PerceptionError
 
-CONVERSION_FILE = "meta/conversion.json"
 MM_PER_M = 1000.0
-
-
-def pose_to_matrix(pose_xyz_qxyzw) -> np.ndarray:
-    """4x4 homogeneous transform of a pose [x, y, z, qx, qy, qz, qw]."""
-    from scipy.spatial.transform import Rotation
-
-    p = np.asarray(pose_xyz_qxyzw, dtype=float)
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat(p[3:7]).as_matrix()
-    T[:3, 3] = p[:3]
-    return T
-
-
-def matrix_to_pose(T: np.ndarray) -> np.ndarray:
-    """[x, y, z, qx, qy, qz, qw] of a 4x4 transform (qw >= 0)."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(T[:3, :3]).as_quat()
-    if q[3] < 0:
-        q = -q
-    return np.concatenate([T[:3, 3], q])
 
 
 @dataclass(frozen=True)
@@ -66,16 +46,14 @@ class CameraModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_conversion(cls, dataset_root: str | Path, camera: str | None = None) -> "CameraModel":
+    def from_conversion(cls, dataset_root: str | Path, camera: str | None = None) -> CameraModel:
         """The camera `camera` (default: the only one) of a converted dataset, from its `meta/conversion.json`."""
         path = Path(dataset_root) / CONVERSION_FILE
-        if not path.is_file():
+        conversion = read_meta_json(dataset_root, CONVERSION_FILE, required=False)
+        if conversion is None:
             raise PerceptionError(f"{path}: missing, so the camera has no intrinsics or extrinsics: convert the bag "
                                   "with `oneshot convert` (it writes them from CameraInfo and /tf_static)")
-        try:
-            cameras = json.loads(path.read_text()).get("cameras") or {}
-        except (json.JSONDecodeError, AttributeError) as exc:
-            raise PerceptionError(f"{path}: not readable JSON ({exc})") from None
+        cameras = conversion.get("cameras") or {}
         if not cameras:
             raise PerceptionError(f"{path}: no camera intrinsics (no 'cameras' entry): the recipe needs a camera "
                                   "with an `info:` CameraInfo topic")
@@ -88,7 +66,7 @@ class CameraModel:
         return cls.from_dict(cameras[camera], name=camera, source=str(path))
 
     @classmethod
-    def from_dict(cls, info: dict[str, Any], *, name: str = "", source: str = "camera") -> "CameraModel":
+    def from_dict(cls, info: dict[str, Any], *, name: str = "", source: str = "camera") -> CameraModel:
         """From a conversion.json camera entry: K, D, width, height, frame_id and extrinsics."""
         K = info.get("K")
         if K is None or np.asarray(K, dtype=float).size != 9:
@@ -102,8 +80,14 @@ class CameraModel:
             raise PerceptionError(f"{source}: camera {name!r} has no extrinsics (its optical frame "
                                   f"{info.get('frame_id', '?')!r} was not in /tf_static under a world frame): record "
                                   "the camera's calibrated pose as a static transform")
+        pose = np.asarray(ext["pose_xyz_qxyzw"], dtype=float).reshape(-1)
+        quat = quat_normalize(pose[3:7]) if pose.size == 7 and np.all(np.isfinite(pose)) else None
+        if quat is None:
+            raise PerceptionError(f"{source}: camera {name!r} extrinsics pose_xyz_qxyzw {pose.tolist()} is not "
+                                  "[x, y, z, qx, qy, qz, qw] with a rotation quaternion")
+        world_from_camera = matrix_from_pose_xyzw(np.concatenate([pose[:3], quat]))
         return cls(K=K, D=np.asarray(info.get("D") or [], dtype=float), width=int(info.get("width", 0)),
-                   height=int(info.get("height", 0)), world_from_camera=pose_to_matrix(ext["pose_xyz_qxyzw"]),
+                   height=int(info.get("height", 0)), world_from_camera=world_from_camera,
                    frame_id=str(info.get("frame_id", "")), parent=str(ext.get("parent", "world")), name=name,
                    distortion_model=str(info.get("distortion_model", "plumb_bob")))
 
@@ -111,7 +95,7 @@ class CameraModel:
         return {"name": self.name, "width": self.width, "height": self.height, "K": self.K.tolist(),
                 "D": self.D.tolist(), "distortion_model": self.distortion_model, "frame_id": self.frame_id,
                 "extrinsics": {"parent": self.parent, "child": self.frame_id,
-                               "pose_xyz_qxyzw": matrix_to_pose(self.world_from_camera).tolist()}}
+                               "pose_xyz_qxyzw": pose_xyzw_from_matrix(self.world_from_camera).tolist()}}
 
     # ------------------------------------------------------------------ geometry
     @property

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import kabsch, pose_xyzw_from_matrix, transform
 from .camera import CameraModel
 from .objects import Marker, ObjectDatabase, ObjectSpec
-from .poses import kabsch, pose_from_matrix, transform
 
 CORNER_REFINEMENT = "CONTOUR"  # sub-pixel corners from line fits to the marker's edges (see make_detector)
 PERSPECTIVE_PX_PER_CELL = 10  # bit sampling resolution (OpenCV default 4): reads steeper views
@@ -198,7 +198,7 @@ class MarkerPoseEstimator:
         T_co = T_cm @ self._marker_from_object[marker.marker_id]
         T_wo = cam.world_from_camera @ T_co
         return ObjectObservation(object_id=obj.id, marker_id=marker.marker_id, camera_from_object=T_co,
-                                 pose=pose_from_matrix(T_wo), confidence=float(np.clip(c, 0.0, 1.0)), side_px=side_px,
+                                 pose=pose_xyzw_from_matrix(T_wo), confidence=float(np.clip(c, 0.0, 1.0)), side_px=side_px,
                                  view_angle_deg=view, reprojection_px=reproj, depth_used=plane is not None,
                                  depth_points=int(n_pts), plane_rms_mm=float(rms_mm), range_gap_mm=float(range_gap),
                                  depth_scale=float(scale))

@@ -1,4 +1,4 @@
-"""Read one episode's RGB-D frames from a LeRobot v3.0 dataset root, fast and without torch.
+"""Read one episode's RGB-D frames from a LeRobot v3.0 dataset root, fast.
 
 `LeRobotDataset[i]` decodes the video around each item (~15 ms a frame); perception walks an episode once, so this
 reader decodes the episode's span of the video file in one pass with PyAV (the same decoder LeRobot's "pyav" backend
@@ -6,21 +6,26 @@ uses: frame i is bit-identical to `dataset[i]`) and decodes the 16-bit depth PNG
 millimetres as `depth_to_mm(dataset[i][depth_key])`). Frame i of the video is the one whose timestamp is nearest to
 `from_timestamp + i / fps`, as LeRobot picks it. Only `observation.*` columns are read: perception never sees
 `ground_truth.*`.
+
+Where the files are comes from `dataset_io.reading` (LeRobot's own metadata): a folder that is not a dataset, a
+missing episode or file is its `DatasetError`; what perception itself needs (an RGB-D camera) is a `PerceptionError`.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Any
 
 import numpy as np
 
+from ..constants import OBS_DEPTH, OBS_IMAGES
+from ..dataset_io.reading import episode_files, load_episode_table, open_metadata
 from .errors import PerceptionError
 
-RGB_PREFIX = "observation.images."
-DEPTH_PREFIX = "observation.depth."
+RGB_PREFIX = f"{OBS_IMAGES}."
+DEPTH_PREFIX = f"{OBS_DEPTH}."
 
 
 @dataclass(frozen=True)
@@ -38,16 +43,15 @@ class EpisodeSource:
     from_timestamp: float
     data_paths: tuple[Path, ...]
     dataset_from_index: int
+    meta: Any = field(default=None, compare=False, repr=False)  # LeRobotDatasetMetadata, reused for the depth
 
 
 def episode_source(root: str | Path, episode: int = 0, camera: str | None = None) -> EpisodeSource:
-    """Resolve an episode's files; a dataset without RGB or without depth is a `PerceptionError`."""
+    """Resolve an episode's files; a dataset without RGB or without depth is a `PerceptionError`, a folder that is
+    not a dataset (or lacks the episode or its files) a `dataset_io.reading.DatasetError`."""
     root = Path(root)
-    info_path = root / "meta" / "info.json"
-    if not info_path.is_file():
-        raise PerceptionError(f"{root}: not a LeRobot dataset root (no meta/info.json)")
-    info = json.loads(info_path.read_text())
-    features = info.get("features", {})
+    meta = open_metadata(root)
+    features = meta.features
     rgb = {k[len(RGB_PREFIX):] for k, v in features.items() if k.startswith(RGB_PREFIX) and v.get("dtype") in ("video", "image")}
     depth = {k[len(DEPTH_PREFIX):] for k in features if k.startswith(DEPTH_PREFIX)}
     listing = ", ".join(sorted(features)) or "none"
@@ -70,47 +74,11 @@ def episode_source(root: str | Path, episode: int = 0, camera: str | None = None
     rgb_key, depth_key = RGB_PREFIX + camera, DEPTH_PREFIX + camera
     if features[rgb_key].get("dtype") != "video":
         raise PerceptionError(f"{root}: {rgb_key} is stored as {features[rgb_key].get('dtype')!r}; this reader needs video")
-    row = _episode_row(root, episode, rgb_key)
-    fps = float(info.get("fps", 30))
-    video_path = root / info["video_path"].format(video_key=rgb_key, chunk_index=int(row[f"videos/{rgb_key}/chunk_index"]),
-                                                  file_index=int(row[f"videos/{rgb_key}/file_index"]))
-    data_path = root / info["data_path"].format(chunk_index=int(row["data/chunk_index"]),
-                                                file_index=int(row["data/file_index"]))
-    for p in (video_path, data_path):
-        if not p.is_file():
-            raise PerceptionError(f"{root}: episode {episode}'s file {p.relative_to(root)} is missing")
-    return EpisodeSource(root=root, episode=episode, camera=camera, rgb_key=rgb_key, depth_key=depth_key, fps=fps,
-                         length=int(row["length"]), video_path=video_path,
-                         from_timestamp=float(row[f"videos/{rgb_key}/from_timestamp"]), data_paths=(data_path,),
-                         dataset_from_index=int(row["dataset_from_index"]))
-
-
-def _episode_row(root: Path, episode: int, rgb_key: str) -> dict:
-    import pyarrow.parquet as pq
-
-    files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
-    if not files:
-        raise PerceptionError(f"{root}: no episode metadata (meta/episodes/*/*.parquet)")
-    wanted = ["episode_index", "length", "data/chunk_index", "data/file_index", "dataset_from_index",
-              f"videos/{rgb_key}/chunk_index", f"videos/{rgb_key}/file_index", f"videos/{rgb_key}/from_timestamp"]
-    seen: list[int] = []
-    for f in files:
-        table = pq.read_table(f, columns=[c for c in wanted if c in pq.read_schema(f).names])
-        for row in table.to_pylist():
-            if int(row["episode_index"]) == episode:
-                missing = [c for c in wanted if c not in row]
-                if missing:
-                    raise PerceptionError(f"{f}: episode metadata lacks {missing[0]}")
-                return row
-            seen.append(int(row["episode_index"]))
-    raise PerceptionError(f"{root}: no episode {episode} (episodes: {_ranges(seen)})")
-
-
-def _ranges(values: list[int]) -> str:
-    if not values:
-        return "none"
-    v = sorted(set(values))
-    return f"{v[0]}..{v[-1]}" if v == list(range(v[0], v[-1] + 1)) else ", ".join(map(str, v))
+    files = episode_files(meta, episode, rgb_key)
+    return EpisodeSource(root=root, episode=episode, camera=camera, rgb_key=rgb_key, depth_key=depth_key,
+                         fps=float(meta.fps), length=files.length, video_path=files.video_path,
+                         from_timestamp=files.video_from_timestamp, data_paths=(files.data_path,),
+                         dataset_from_index=files.dataset_from_index, meta=meta)
 
 
 def iter_rgbd(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
@@ -129,15 +97,9 @@ def iter_rgbd(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray, np.ndarray]
 
 
 def _depth_bytes(src: EpisodeSource) -> list[bytes | None]:
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(src.data_paths[0], columns=[src.depth_key, "episode_index", "frame_index"])
-    table = table.filter(pc.equal(table.column("episode_index"), src.episode))
+    table = load_episode_table(src.root, src.episode, [src.depth_key], meta=src.meta)
     out: list[bytes | None] = [None] * src.length
-    frames = table.column("frame_index").to_pylist()
-    cells = table.column(src.depth_key).to_pylist()
-    for fi, cell in zip(frames, cells):
+    for fi, cell in zip(table["frame_index"].tolist(), table[src.depth_key].tolist()):
         if 0 <= fi < src.length:
             out[fi] = cell.get("bytes") if isinstance(cell, dict) else cell
     missing = [i for i, b in enumerate(out) if b is None]

@@ -2,10 +2,10 @@
 database of objects": class, shape, mass, markers, possible states).
 
 One YAML file lists the objects; every key is checked (an unknown key or a wrong type is an `ObjectDatabaseError`
-that names the file and the key). The twin's cell ships as `datasets/objects/twin_cell.yaml`, generated from a
-`TwinConfig` by `twin_object_database` (regenerate it with
-`python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`). Users add their own objects
-in the same format:
+that names the file and the key). The twin's cell ships as package data, `oneshot_lerobot/resources/objects/
+twin_cell.yaml` (`resources.TWIN_OBJECTS`; `datasets/objects/twin_cell.yaml` links to it), written by the twin from
+its own geometry (`python -m oneshot_lerobot.twin.object_database`): perception only reads databases, it never
+imports the twin. Users add their own objects in the same format:
 
     version: 1
     aruco_dictionary: DICT_4X4_50
@@ -39,6 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from ..geometry import matrix_from_pose_xyzw
+from ..outputs import atomic_output
+from ..yaml_files import load_yaml
 from .errors import ObjectDatabaseError
 
 DATABASE_VERSION = 1
@@ -74,12 +77,8 @@ class Marker:
 
     def object_from_marker(self) -> np.ndarray:
         """4x4 transform T_object_marker (marker frame -> object frame)."""
-        from scipy.spatial.transform import Rotation
-
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_quat(self.quaternion_xyzw).as_matrix()
-        T[:3, 3] = self.position
-        return T
+        q = np.asarray(self.quaternion_xyzw, dtype=float)
+        return matrix_from_pose_xyzw(np.concatenate([self.position, q / np.linalg.norm(q)]))
 
     def corners(self) -> np.ndarray:
         """(4, 3) corners in the marker frame in ArUco order (top left, top right, bottom right, bottom left)."""
@@ -146,7 +145,7 @@ class ObjectDatabase:
         """marker id -> (object, marker)."""
         return {m.marker_id: (o, m) for o in self.objects for m in o.markers}
 
-    def select(self, object_ids) -> "ObjectDatabase":
+    def select(self, object_ids) -> ObjectDatabase:
         """The database restricted to `object_ids` (in the database's order)."""
         wanted = list(object_ids)
         missing = [i for i in wanted if i not in self]
@@ -164,17 +163,7 @@ class ObjectDatabase:
 # ------------------------------------------------------------------------------------------------ parsing
 def load_objects(path: str | Path) -> ObjectDatabase:
     """Read and validate an object database YAML file."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise ObjectDatabaseError(f"{path}: no such object database file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1})" if mark is not None else ""
-        raise ObjectDatabaseError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    data = load_yaml(path, what="object database", error=ObjectDatabaseError)
     return parse_objects(data, source=str(path))
 
 
@@ -329,97 +318,11 @@ def dump_objects(content: ObjectDatabase | dict, header: str = "") -> str:
 
 
 def save_objects(content: ObjectDatabase | dict, path: str | Path, header: str = "") -> Path:
-    """Write a database (validated first) to `path` atomically."""
+    """Write a database (validated first) to `path`, whole or not at all; a symlink's target is what is replaced
+    (`datasets/objects/twin_cell.yaml` stays a link to the shipped file)."""
     data = content.to_dict() if isinstance(content, ObjectDatabase) else content
     parse_objects(data, source=str(path))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(dump_objects(data, header))
-    tmp.replace(path)
+    path = Path(path).resolve()
+    with atomic_output(path, overwrite=True, what="object database") as staged:
+        staged.write_text(dump_objects(data, header))
     return path
-
-
-# ------------------------------------------------------------------------------------------------ the twin
-TWIN_HEADER = """Object database of the MuJoCo twin's scooping cell, generated from the default TwinConfig by
-oneshot_lerobot.perception.objects.twin_object_database (a test checks that it still matches): do not edit by hand;
-regenerate with `python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`.
-Marker sizes are the printed black squares as the texture draws them (OpenCV's marker image is 69 of 96 texels of the
-plate), positions the centre of the printed face (the plate's top surface)."""
-
-
-def printed_marker(placement) -> tuple[float, np.ndarray]:
-    """(side of the printed black square in m, its centre in the plate's face frame (x right, y up) in m) for a
-    `twin.markers.MarkerPlacement`, from how `marker_texture_rgb` lays the marker into its texture: the nominal
-    `size` rounds to whole texels and the quiet zone's odd texel goes to the right and bottom."""
-    from ..twin.markers import MARKER_TEXTURE_PX, QUIET_ZONE_FRACTION
-
-    px = MARKER_TEXTURE_PX
-    inner = int(round(px / (1.0 + 2.0 * QUIET_ZONE_FRACTION)))
-    lead = (px - inner) // 2  # texels of quiet zone left of (and above) the black square
-    texel = placement.plate_size / px
-    offset = (lead + inner / 2.0 - px / 2.0) * texel
-    return inner * texel, np.array([offset, -offset])  # texture rows run down the face: +y is up
-
-
-def twin_object_database(cfg=None) -> dict[str, Any]:
-    """The object database content (YAML-ready dict) of the twin built from `cfg` (default: `TwinConfig()`), read
-    from the scene builder's own marker table so that it cannot drift from what the twin renders."""
-    from scipy.spatial.transform import Rotation
-
-    from ..twin.config import TwinConfig
-    from ..twin.scene import MARKER_PLATE_THICKNESS, ScoopGeometry, build_model
-
-    cfg = cfg or TwinConfig()
-    # the marker table does not depend on the bed: compile with one ball
-    _, index = build_model(cfg.replace(n_balls=1, operator="human"))
-    tcp = np.asarray(ScoopGeometry.of(cfg.scoop).tcp, dtype=float)
-
-    def r(v: float) -> float:
-        out = round(float(v), DECIMALS)
-        return 0.0 if out == 0 else out  # no "-0.0" in the file
-
-    def marker_entry(placement, frame_origin: np.ndarray) -> dict[str, Any]:
-        w, x, y, z = placement.quat_wxyz
-        rot = Rotation.from_quat([x, y, z, w])
-        size, centre = printed_marker(placement)
-        face = np.asarray(placement.position) + rot.apply([centre[0], centre[1], MARKER_PLATE_THICKNESS])
-        q = rot.as_quat()
-        if q[3] < 0:
-            q = -q
-        return {"id": int(placement.marker_id), "size": r(size), "position": [r(v) for v in face - frame_origin],
-                "quaternion_xyzw": [r(v) for v in q]}
-
-    sc = cfg.scoop
-    objects: list[dict[str, Any]] = [{
-        "id": "scoop",
-        "class": "tool",
-        "shape": "scoop",
-        "dimensions": {"bowl_length": r(sc.bowl_length), "bowl_width": r(sc.bowl_width),
-                       "wall_height": r(sc.wall_height), "wall": r(sc.wall), "handle_length": r(sc.handle_length),
-                       "handle_rise_rad": r(sc.handle_rise)},
-        "mass": r(sc.mass),
-        "frame": SCOOP_FRAME,
-        "markers": [marker_entry(p, tcp) for p in index.markers if p.object_name == "scoop"],
-        "states": ["empty", "filled"],
-    }]
-    for name, box in (("source", cfg.source), ("target", cfg.target)):
-        lx, ly, lz = box.inner_size
-        objects.append({
-            "id": name,
-            "class": "container",
-            "shape": "open_box",
-            "dimensions": {"inner_length": r(lx), "inner_width": r(ly), "inner_height": r(lz), "wall": r(box.wall)},
-            "mass": r(box.mass),
-            "frame": CONTAINER_FRAME,
-            "markers": [marker_entry(p, np.zeros(3)) for p in index.markers if p.object_name == name],
-            "states": ["empty", "filled"],
-        })
-    from ..twin.markers import ARUCO_DICTIONARY
-
-    return {"version": DATABASE_VERSION, "aruco_dictionary": ARUCO_DICTIONARY, "objects": objects}
-
-
-def twin_objects(cfg=None) -> ObjectDatabase:
-    """`twin_object_database(cfg)`, validated, as an `ObjectDatabase`."""
-    return parse_objects(twin_object_database(cfg), source="twin_object_database")

@@ -40,7 +40,6 @@ image). It takes the previous frame's estimate, is not counted twice by the smoo
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +47,9 @@ from typing import Any
 
 import numpy as np
 
+from ..constants import POSE_XYZW_NAMES
+from ..geometry import rotation_angle, slerp, wxyz_to_xyzw, xyzw_to_wxyz
+from ..outputs import atomic_output
 from .camera import CameraModel
 from .errors import PerceptionError
 from .objects import ObjectDatabase, load_objects
@@ -123,30 +125,25 @@ class TrackedEpisode:
     def save(self, path: str | Path) -> Path:
         """Write `path/tracks.npz` (arrays) and `path/tracks.json` (metadata); atomic (temporary folder, rename)."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".partial")
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
-        arrays: dict[str, np.ndarray] = {}
-        for oid, t in self.tracks.items():
-            for name in ("poses", "confidence", "raw_poses", "raw_confidence", "marker_ids"):
-                arrays[f"{oid}/{name}"] = getattr(t, name)
-            arrays[f"{oid}/status"] = np.array([STATUSES.index(s) for s in t.status], dtype=np.int8)
-        arrays["repeated"] = np.asarray(self.repeated, dtype=bool)
-        np.savez_compressed(tmp / TRACKS_NPZ, **arrays)
-        meta = {"format_version": FORMAT_VERSION, "fps": self.fps, "n_frames": self.n_frames,
-                "objects": list(self.tracks), "pose_names": ["x", "y", "z", "qx", "qy", "qz", "qw"],
-                "pose_frame": self.camera.parent, "statuses": list(STATUSES), "camera": self.camera.to_dict(),
-                "dataset_root": self.dataset_root, "episode": self.episode, "objects_source": self.objects_source,
-                "seconds": self.seconds, "rules": self.rules, "summary": self.summary()}
-        (tmp / TRACKS_JSON).write_text(json.dumps(meta, indent=1))
-        if path.exists():
-            shutil.rmtree(path)
-        tmp.rename(path)
+        with atomic_output(path, overwrite=True, what="tracks") as tmp:
+            tmp.mkdir()
+            arrays: dict[str, np.ndarray] = {}
+            for oid, t in self.tracks.items():
+                for name in ("poses", "confidence", "raw_poses", "raw_confidence", "marker_ids"):
+                    arrays[f"{oid}/{name}"] = getattr(t, name)
+                arrays[f"{oid}/status"] = np.array([STATUSES.index(s) for s in t.status], dtype=np.int8)
+            arrays["repeated"] = np.asarray(self.repeated, dtype=bool)
+            np.savez_compressed(tmp / TRACKS_NPZ, **arrays)
+            meta = {"format_version": FORMAT_VERSION, "fps": self.fps, "n_frames": self.n_frames,
+                    "objects": list(self.tracks), "pose_names": list(POSE_XYZW_NAMES),
+                    "pose_frame": self.camera.parent, "statuses": list(STATUSES), "camera": self.camera.to_dict(),
+                    "dataset_root": self.dataset_root, "episode": self.episode, "objects_source": self.objects_source,
+                    "seconds": self.seconds, "rules": self.rules, "summary": self.summary()}
+            (tmp / TRACKS_JSON).write_text(json.dumps(meta, indent=1))
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "TrackedEpisode":
+    def load(cls, path: str | Path) -> TrackedEpisode:
         path = Path(path)
         if not (path / TRACKS_JSON).is_file() or not (path / TRACKS_NPZ).is_file():
             raise PerceptionError(f"{path}: not a saved TrackedEpisode (needs {TRACKS_JSON} and {TRACKS_NPZ})")
@@ -329,9 +326,8 @@ def _velocity(poses: np.ndarray, unique: np.ndarray, i: int, direction: int) -> 
 
 
 def _angle_between(q0: np.ndarray, q1: np.ndarray) -> float:
-    from .poses import rotation_angle_deg
-
-    return float(rotation_angle_deg(q0, q1))
+    """deg between two quaternions of the same order (here the poses' stored x y z w)."""
+    return float(np.degrees(rotation_angle(q0, q1)))
 
 
 def _gaps(detected: np.ndarray) -> list[tuple[int, int]]:
@@ -403,8 +399,6 @@ def _outliers(raw: np.ndarray, detected: np.ndarray, h: int = OUTLIER_HALF_WINDO
     """Detections inconsistent with the local prediction from their neighbours (module docstring)."""
     from scipy.spatial.transform import Rotation
 
-    from .poses import rotation_angle_deg
-
     n = len(raw)
     out = np.zeros(n, bool)
     idx = np.flatnonzero(detected)
@@ -423,15 +417,16 @@ def _outliers(raw: np.ndarray, detected: np.ndarray, h: int = OUTLIER_HALF_WINDO
         rel = (r_ref.inv() * Rotation.from_quat(quats[js])).as_rotvec()
         q_pred = (r_ref * Rotation.from_rotvec(_local_fit(t, rel, np.ones(len(js)))[0])).as_quat()
         if (np.linalg.norm(raw[i, :3] - pos) > OUTLIER_POSITION_M
-                or float(rotation_angle_deg(raw[i, 3:], q_pred)) > OUTLIER_ANGLE_DEG):
+                or _angle_between(raw[i, 3:], q_pred) > OUTLIER_ANGLE_DEG):
             out[i] = True
     return out
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    from .poses import slerp
-
-    return slerp(q0, q1, s)[0]
+def _slerp(q0_xyzw: np.ndarray, q1_xyzw: np.ndarray, s: float) -> np.ndarray:
+    """geometry.slerp on the stored x y z w quaternions, back in that order with qw >= 0."""
+    q0 = xyzw_to_wxyz(q0_xyzw / np.linalg.norm(q0_xyzw))
+    q1 = xyzw_to_wxyz(q1_xyzw / np.linalg.norm(q1_xyzw))
+    return _canon(wxyz_to_xyzw(slerp(q0, q1, s)))
 
 
 def _canon(q: np.ndarray) -> np.ndarray:

@@ -106,7 +106,7 @@ class SkillClassifier:
     n_examples: int
 
     @staticmethod
-    def train(path: Path = TABLE_PATH) -> "SkillClassifier":
+    def train(path: Path = TABLE_PATH) -> SkillClassifier:
         import pandas as pd
         from sklearn.model_selection import StratifiedKFold, cross_val_score
         from sklearn.tree import DecisionTreeClassifier
@@ -130,7 +130,7 @@ class SkillClassifier:
                      "n_examples": self.n_examples, "features": FEATURES, "skills": SKILLS}, path)
 
     @staticmethod
-    def load(path: Path) -> "SkillClassifier":
+    def load(path: Path) -> SkillClassifier:
         import joblib
 
         d = joblib.load(path)

@@ -6,12 +6,12 @@ transition skills where a pair needs one -> goal states s*_i taken from the demo
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OneShotError
+from ..skills.spec import DemoSegment, SkillSequence, SkillSpec
 from .classifier import SkillClassifier, insert_transitions
 from .features import ContainerGeometry, FrameFeatures, compute_features
 from .keypoints import Keypoint, Segment, find_keypoints, segment
@@ -34,30 +34,20 @@ class SkillStep:
     goal_state: dict
     relative_trajectory: np.ndarray  # (n, 7) tool pose in the reference object's frame over the segment
 
-    def to_json(self, episode: int, fps: float) -> dict:
+    def spec(self, episode: int, fps: float) -> SkillSpec:
+        """This step as the typed skill spec the policy folder stores and the skill library runs (default tunables);
+        times rounded to 0.1 ms and the trajectory to 0.01 mm / 1e-5, as the sequence file has always held them."""
         seg = self.segment
-        d = {
-            "skill": self.skill,
-            "transition": self.transition,
-            "reference_object": self.reference,
-            "goal_state": self.goal_state,
-        }
-        if seg is not None:
-            d["segment"] = {
-                "episode_index": episode,
-                "frame_start": seg.start,
-                "frame_end": seg.end,
-                "t_start_s": round(seg.start / fps, 4),
-                "t_end_s": round(seg.end / fps, 4),
-                "features": {k: v for k, v in seg.as_dict().items() if k not in ("index", "start", "end")},
-            }
-            d["relative_trajectory"] = {
-                "frame": "reference object (container inner-floor centre, z up)",
-                "columns": ["x", "y", "z", "qx", "qy", "qz", "qw"],
-                "every_n_frames": 1,
-                "values": np.round(self.relative_trajectory, 5).tolist(),
-            }
-        return d
+        if seg is None:
+            return SkillSpec(self.skill, self.reference, self.goal_state, self.transition)
+        demo = DemoSegment(episode, seg.start, seg.end, round(seg.start / fps, 4), round(seg.end / fps, 4),
+                           {k: v for k, v in seg.as_dict().items() if k not in ("index", "start", "end")})
+        return SkillSpec(self.skill, self.reference, self.goal_state, self.transition, demo,
+                         np.round(self.relative_trajectory, 5))
+
+    def to_json(self, episode: int, fps: float) -> dict:
+        """The `skill_sequence.json` entry of this step."""
+        return self.spec(episode, fps).to_json()
 
 
 @dataclass
@@ -73,6 +63,12 @@ class Inference:
     @property
     def skills(self) -> list[str]:
         return [s.skill for s in self.steps]
+
+    def sequence(self, episode: int, **about) -> SkillSequence:
+        """The skill sequence Pi of this inference (`about`: task, pose_source, as the policy folder records them)."""
+        fps = self.features.fps
+        return SkillSequence(tuple(s.spec(episode, fps) for s in self.steps), fps=fps, episode_index=episode,
+                             **about)
 
     def frame_labels(self) -> list[str]:
         """The skill of every frame (transition skills have no frames)."""

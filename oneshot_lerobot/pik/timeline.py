@@ -18,12 +18,11 @@ def _thumbnails(ep, frames: list[int]) -> list[np.ndarray | None]:
     key = next((k for k, v in ep.features.items() if v["dtype"] == "video"), None)
     if key is None:
         return [None] * len(frames)
-    import os
-
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     import warnings
+
+    from lerobot.datasets.lerobot_dataset import (
+        LeRobotDataset,  # a local root: whether the hub is tried is the CLI's
+    )
 
     out = []
     with warnings.catch_warnings():  # torchvision's notice that its video API is deprecated, once per decode

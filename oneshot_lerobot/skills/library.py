@@ -11,6 +11,10 @@ container moves the motion, and follows it in time with the paper's two control 
 - eq. 3, the impedance law, for the force-based skills: they also command the wrench F_d that the arm's impedance
   law adds (tau = J^T F_d + ...), e.g. pushing along the scoop's motion through the bed, or pressing on a surface.
 
+Each skill is built from its typed spec (`spec.SkillSpec`: C_i, s*_i, Theta_i and the tunable parameters
+self-evaluation and coaching change); `tune_path` applies the tunables to the re-targeted path, and with their
+defaults (zeros) leaves it exactly as demonstrated.
+
 Every skill ends on its goal condition ("goal") or on a timeout ("timeout"), and says which and why.
 Gains and limits are named, with units, in `SkillGains`; a policy's config can override them by name.
 """
@@ -22,8 +26,20 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .poses import (from_xyzw, min_jerk, quat_conj, quat_from_rotvec, quat_mul, rotation_error, rotvec_from_quat,
-                    sample, slerp, smooth_trajectory)
+from ..geometry import (
+    min_jerk,
+    pose_from_xyzw,
+    quat_conj,
+    quat_from_rotvec,
+    quat_mul,
+    rotation_angle,
+    rotation_error,
+    rotvec_from_quat,
+    slerp,
+    yaw_pitch_quat,
+)
+from .poses import sample, smooth_trajectory
+from .spec import SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
 GOAL, TIMEOUT = "goal", "timeout"
@@ -58,7 +74,7 @@ class SkillGains:
     SERVO_PERCEIVE_EVERY: float = 10  # control steps between camera looks in visual servoing
 
     @classmethod
-    def with_overrides(cls, overrides: dict | None) -> "SkillGains":
+    def with_overrides(cls, overrides: dict | None) -> SkillGains:
         gains = cls()
         names = {f.name for f in fields(cls)}
         for key, value in (overrides or {}).items():
@@ -82,14 +98,16 @@ class Skill:
     name = "skill"
     kind = KINEMATIC
 
-    def __init__(self, spec: dict, fps: float) -> None:
+    def __init__(self, spec: SkillSpec, fps: float) -> None:
+        if not isinstance(spec, SkillSpec):
+            raise TypeError(f"{type(self).__name__} takes a SkillSpec (SkillSpec.from_json(entry) for a JSON entry), "
+                            f"got {type(spec).__name__}")
         self.spec = spec
         self.fps = fps
-        self.reference = spec.get("reference_object", "")
-        self.goal_state = spec.get("goal_state", {})
-        self.transition = bool(spec.get("transition", False))
-        rel = spec.get("relative_trajectory", {}).get("values") or []
-        self.relative = np.asarray(rel, dtype=float).reshape(-1, 7)
+        self.reference = spec.reference_object
+        self.goal_state = spec.goal_state
+        self.transition = spec.transition
+        self.relative = np.array(spec.relative_trajectory, dtype=float)
         self.outcome: str | None = None
         self.reason = ""
         self.t = 0.0
@@ -100,13 +118,18 @@ class Skill:
         return 1.0 / gains.SPEED_SCALE
 
     def world_path(self, ctx: SkillContext) -> tuple[np.ndarray, np.ndarray]:
-        """X_i re-targeted: the relative trajectory composed with the reference object's frame now."""
-        rel_pos, rel_quat = from_xyzw(self.relative)
+        """X_i re-targeted: the relative trajectory composed with the reference object's frame now, then the spec's
+        tunable parameters applied (`tune_path`)."""
+        rel_pos, rel_quat = pose_from_xyzw(self.relative)
         rel_pos, rel_quat = smooth_trajectory(rel_pos, rel_quat)
         origin, rot = ctx.world.frame(self.reference)
         ref_quat = ctx.world.objects[self.reference].pose[3:]
         pos = origin + rel_pos @ rot.T
         quats = np.stack([quat_mul(ref_quat, q) for q in rel_quat])
+        return self.tune_path(pos, quats)
+
+    def tune_path(self, pos: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The world path with this skill's tunable parameters applied; a skill with none keeps it as it is."""
         return pos, quats
 
     def start(self, ctx: SkillContext, state, clock: float) -> None:
@@ -189,6 +212,15 @@ class Skill:
         self.outcome = outcome
         self.reason = reason
         self.t_end = self.t_start + self.t if self.t_start is not None else None
+
+
+def pitch_along(quats: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Each orientation of a path pitched about its own y axis by the offset (rad) interpolated at its index from
+    K offsets at K waypoints spread evenly from the first to the last pose."""
+    n = len(quats)
+    waypoints = np.linspace(0.0, n - 1.0, len(offsets)) if len(offsets) > 1 else np.zeros(1)
+    pitch = np.interp(np.arange(n, dtype=float), waypoints, offsets) if len(offsets) > 1 else np.full(n, offsets[0])
+    return np.stack([quat_mul(q, yaw_pitch_quat(0.0, float(p))) for q, p in zip(quats, pitch)])
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
@@ -299,6 +331,14 @@ class Scoop(Skill):
     def time_scale(self, gains) -> float:
         return gains.SCOOP_TIME_SCALE / gains.SPEED_SCALE
 
+    def tune_path(self, pos, quats):
+        """`orientation_offsets`: a pitch offset (tool y axis, nose down positive) at K waypoints spread evenly over
+        the path, linear in between (one waypoint: the same offset everywhere). All zero: the path untouched."""
+        offsets = np.asarray(self.spec.tunables.get("orientation_offsets", ()), dtype=float)
+        if not np.any(offsets):
+            return pos, quats
+        return pos, pitch_along(quats, offsets)
+
     def wrench(self, ctx, state, desired) -> np.ndarray:
         u = self.progress(ctx, state)
         i = min(int(u), len(self.path_pos) - 2)
@@ -328,6 +368,17 @@ class Unscoop(Skill):
 
     def time_scale(self, gains) -> float:
         return gains.UNSCOOP_TIME_SCALE / gains.SPEED_SCALE
+
+    def tune_path(self, pos, quats):
+        """`pour_pitch_offset`: extra pitch (tool y axis, nose down positive) in proportion to how far the pour has
+        tilted from its start (the full offset at the peak), so the pour leaves and returns as demonstrated."""
+        offset = float(self.spec.tunables.get("pour_pitch_offset", 0.0))
+        if offset == 0.0:
+            return pos, quats
+        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
+        peak = float(tilt.max())
+        weight = tilt / peak if peak > 0 else np.ones(len(quats))
+        return pos, np.stack([quat_mul(q, yaw_pitch_quat(0.0, offset * w)) for q, w in zip(quats, weight)])
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)
@@ -409,7 +460,7 @@ class Transition(Skill):
 
     kind = KINEMATIC
 
-    def __init__(self, spec: dict, fps: float, name: str) -> None:
+    def __init__(self, spec: SkillSpec, fps: float, name: str) -> None:
         super().__init__(spec, fps)
         self.name = name
         self.goal_pose: tuple[np.ndarray, np.ndarray] | None = None
@@ -433,10 +484,10 @@ SKILL_CLASSES: dict[str, type[Skill]] = {cls.name: cls for cls in (
     Approach, Grasp, Transport, Retract, Scoop, Unscoop, GuardedMove, VisualServoing, MoveWithContact, MoveToContact)}
 
 
-def make_skill(spec: dict, fps: float) -> Skill:
-    """The skill object for one entry of a skill sequence."""
-    name = spec.get("skill")
-    if spec.get("transition") or not spec.get("relative_trajectory", {}).get("values"):
+def make_skill(spec: SkillSpec, fps: float) -> Skill:
+    """The skill object for one entry of a skill sequence (a transition where the spec has no segment)."""
+    name = spec.skill
+    if not spec.has_demonstration:
         return Transition(spec, fps, name or "transition")
     if name not in SKILL_CLASSES:
         raise ValueError(f"skill {name!r} is not an a priori skill this library has: {', '.join(SKILL_CLASSES)}")

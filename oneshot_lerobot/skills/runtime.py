@@ -15,84 +15,73 @@ The hot path (`act` between camera looks) is plain numpy: well under a milliseco
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..constants import ACTION_DIM, CONTROL_RATE, POLICY_MODES
+from ..geometry import pose_from_xyzw
+from ..policies.oneshot import policy_folder
 from .library import GOAL, SkillContext, SkillGains, Transition, VisualServoing, make_skill
-from .poses import from_xyzw
+from .spec import SKILL_SEQUENCE_FORMAT, SkillSequence, SkillSpecError
 from .world import PayloadSensor, RobotState, WorldModel
 
-SEQUENCE_FORMAT = "oneshot-lerobot skill sequence v1"
-MODES = ("skills", "replay")
-CONTROL_RATE = 30.0  # Hz, one act() per env step
+SEQUENCE_FORMAT = SKILL_SEQUENCE_FORMAT
+MODES = POLICY_MODES
 PERCEIVE_STEPS = 3  # camera frames looked at (and F/T samples taken) before the first skill
-ACTION_DIM = 13
+__all__ = ["ACTION_DIM", "CONTROL_RATE", "MODES", "PERCEIVE_STEPS", "SkillRuntime", "SkillRuntimeError"]
 
 
-class PolicyFolderFiles:
-    """The files a policy folder must hold for the runtime (written by `oneshot learn`)."""
-
-    SKILL_SEQUENCE = "skill_sequence.json"
-    OBJECTS = "objects.yaml"
-    CAMERA = "camera.json"
-    TRACKED_POSES = "tracked_poses.npz"
-    REQUIRED = (SKILL_SEQUENCE, OBJECTS, CAMERA, TRACKED_POSES)
-
-
-class SkillRuntimeError(OneShotError, ValueError):
+class SkillRuntimeError(policy_folder.PolicyFolderError):
     """A policy folder the runtime cannot run (missing or malformed files): one line, what and where."""
 
 
 class SkillRuntime:
-    def __init__(self, sequence: dict, objects_yaml: Path, camera: dict, tracked: dict[str, np.ndarray], *,
-                 mode: str = "skills", gains: dict | None = None, source: str = "policy") -> None:
+    """Executes a skill sequence (`SkillSequence`, or its JSON as `skill_sequence.json` holds it) on one robot."""
+
+    def __init__(self, sequence: SkillSequence | dict, objects_yaml: Path, camera: dict,
+                 tracked: dict[str, np.ndarray], *, mode: str = "skills", gains: dict | None = None,
+                 source: str = "policy") -> None:
         if mode not in MODES:
             raise ValueError(f"mode={mode!r}: choose one of {', '.join(MODES)}")
-        if sequence.get("format") != SEQUENCE_FORMAT:
-            raise SkillRuntimeError(f"{source}: skill sequence format {sequence.get('format')!r} is not "
-                                f"{SEQUENCE_FORMAT!r}: re-run `oneshot learn` with this version")
+        if not isinstance(sequence, SkillSequence):
+            try:
+                sequence = SkillSequence.from_json(sequence)
+            except SkillSpecError as exc:
+                raise SkillRuntimeError(f"{source}: {exc}: re-run `oneshot learn` with this version") from None
         self.mode = mode
         self.sequence = sequence
-        self.fps = float(sequence.get("fps", CONTROL_RATE))
+        self.fps = float(CONTROL_RATE if sequence.fps is None else sequence.fps)
         self.gains = SkillGains.with_overrides(gains)
         self.dt = 1.0 / CONTROL_RATE
         self.payload = PayloadSensor(self.dt)
-        demo_objects = {k[len("object_"):]: v for k, v in tracked.items() if k.startswith("object_")}
-        references = {s.get("reference_object") for s in sequence.get("skills", []) if s.get("reference_object")}
+        demo_objects = policy_folder.tracked_objects(tracked)
+        references = {s.reference_object for s in sequence.skills if s.reference_object}
         missing = sorted(r for r in references if r not in demo_objects)
         if missing:
             raise SkillRuntimeError(f"{source}: the skill sequence refers to {missing[0]!r}, which has no demonstrated "
-                                f"poses in {PolicyFolderFiles.TRACKED_POSES}: re-run `oneshot learn`")
+                                    f"poses in {policy_folder.TRACKED_POSES_FILE}: re-run `oneshot learn`")
         self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
-        self.demo_tool = np.asarray(tracked["tool"], dtype=float)
-        self._replay_pos, self._replay_quat = from_xyzw(_bridge(self.demo_tool))
+        self.demo_tool = np.asarray(tracked[policy_folder.TOOL_KEY], dtype=float)
+        self._replay_pos, self._replay_quat = pose_from_xyzw(_bridge(self.demo_tool))
         import scipy.signal  # noqa: F401  (path smoothing at each skill's start: a first import costs ~0.5 s)
 
         self.reset()
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_folder(cls, folder: str | Path, *, mode: str = "skills", gains: dict | None = None) -> "SkillRuntime":
+    def from_folder(cls, folder: str | Path, *, mode: str = "skills", gains: dict | None = None) -> SkillRuntime:
+        """The runtime of a policy folder (its files read through `policy_folder`)."""
         folder = Path(folder)
-        missing = [f for f in PolicyFolderFiles.REQUIRED if not (folder / f).is_file()]
-        if missing:
-            raise SkillRuntimeError(f"{folder}: policy folder lacks {', '.join(missing)}: re-run `oneshot learn` to write it")
         try:
-            sequence = json.loads((folder / PolicyFolderFiles.SKILL_SEQUENCE).read_text())
-            camera = json.loads((folder / PolicyFolderFiles.CAMERA).read_text())
-        except json.JSONDecodeError as exc:
-            raise SkillRuntimeError(f"{folder}: unreadable JSON ({exc}): re-run `oneshot learn`") from None
-        with np.load(folder / PolicyFolderFiles.TRACKED_POSES) as z:
-            tracked = {k: z[k] for k in z.files}
-        if "tool" not in tracked:
-            raise SkillRuntimeError(f"{folder / PolicyFolderFiles.TRACKED_POSES}: no 'tool' trajectory: re-run `oneshot learn`")
-        return cls(sequence, folder / PolicyFolderFiles.OBJECTS, camera, tracked, mode=mode, gains=gains,
+            files = policy_folder.read_runtime_files(folder)
+        except SkillRuntimeError:
+            raise
+        except policy_folder.PolicyFolderError as exc:
+            raise SkillRuntimeError(str(exc)) from None
+        return cls(files.sequence, files.objects_yaml, files.camera, files.tracked, mode=mode, gains=gains,
                    source=str(folder))
 
     # ------------------------------------------------------------------ episode
@@ -101,7 +90,7 @@ class SkillRuntime:
         if self.world is not None:
             self.world.reset()
         self.steps = 0
-        self.skills = [make_skill(s, self.fps) for s in self.sequence.get("skills", [])]
+        self.skills = [make_skill(s, self.fps) for s in self.sequence.skills]
         self.index = -1  # -1: perceiving
         self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.payload_log: list[tuple[str, float]] = []

@@ -16,7 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .poses import from_xyzw, quat_mul, quat_to_matrix, yaw_of, yaw_quat
+from ..geometry import (
+    kabsch,
+    pose_from_xyzw,
+    pose_xyzw_from_matrix,
+    quat_mul,
+    quat_to_matrix,
+    yaw_of,
+    yaw_quat,
+)
 
 GRAVITY = 9.81  # m/s^2
 FT_FILTER_TIME = 0.1  # s, first-order low-pass on the F/T force before the payload is read from it
@@ -37,7 +45,7 @@ class RobotState:
     wrench: np.ndarray  # sensor frame; the F/T site has the TCP's orientation
 
     @classmethod
-    def from_vector(cls, v: np.ndarray) -> "RobotState":
+    def from_vector(cls, v: np.ndarray) -> RobotState:
         v = np.asarray(v, dtype=float)
         quat = v[10:14]
         n = np.linalg.norm(quat)
@@ -134,7 +142,7 @@ class WorldModel:
     _samples: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
     @classmethod
-    def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray]) -> "WorldModel":
+    def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray]) -> WorldModel:
         """`demo_object_poses`: object id -> (n, 7) x y z qx qy qz qw over the demonstration."""
         from ..perception.camera import CameraModel
         from ..perception.estimator import MarkerPoseEstimator
@@ -145,7 +153,7 @@ class WorldModel:
         estimator = MarkerPoseEstimator(db, camera)
         objects = {}
         for oid, poses in demo_object_poses.items():
-            pos, quats = from_xyzw(poses[np.all(np.isfinite(poses), axis=1)])
+            pos, quats = pose_from_xyzw(poses[np.all(np.isfinite(poses), axis=1)])
             demo = np.concatenate([np.median(pos, axis=0), quats[len(quats) // 2]])
             objects[oid] = ObjectEstimate(oid, demo, demo.copy())
         return cls(estimator, objects)
@@ -174,9 +182,7 @@ class WorldModel:
                 self._samples.setdefault(oid, []).append(np.asarray(obs.pose, dtype=float))
 
     def _observe_on_plane(self, rgb: np.ndarray) -> None:
-        from ..perception.camera import matrix_to_pose
         from ..perception.estimator import EDGE_BIAS_PX, outset_corners
-        from ..perception.poses import kabsch
 
         camera = self.estimator.camera
         r_wc, o_w = camera.world_from_camera[:3, :3], camera.world_from_camera[:3, 3]
@@ -198,14 +204,14 @@ class WorldModel:
             rot, t = kabsch(marker.corners(), points)
             world_from_marker = np.eye(4)
             world_from_marker[:3, :3], world_from_marker[:3, 3] = rot, t
-            pose = matrix_to_pose(world_from_marker @ np.linalg.inv(object_from_marker))
+            pose = pose_xyzw_from_matrix(world_from_marker @ np.linalg.inv(object_from_marker))
             self._samples.setdefault(obj.id, []).append(pose)
 
     def commit(self) -> None:
         """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated)."""
         for oid, samples in self._samples.items():
             est = self.objects[oid]
-            pos, quats = from_xyzw(np.stack(samples))
+            pos, quats = pose_from_xyzw(np.stack(samples))
             xy = np.median(pos[:, :2], axis=0)
             yaws = np.array([yaw_of(q) for q in quats])
             dyaw = math.atan2(np.median(np.sin(yaws)), np.median(np.cos(yaws))) - yaw_of(est.demo_pose[3:])

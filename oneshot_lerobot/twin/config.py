@@ -8,14 +8,15 @@ the table top, z up, x away from the robot.
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+
+from ..constants import CAMERA_FOCAL_PX, CAMERA_HEIGHT, CAMERA_WIDTH
+from ..errors import OneShotError
 
 STEEL_DENSITY = 7850.0  # kg/m^3
 GRAVITY = 9.81  # m/s^2
@@ -58,10 +59,10 @@ class ScoopConfig:
 class CameraConfig:
     """A Kinect-like RGB-D camera above the table, pinhole intrinsics in pixels."""
 
-    width: int = 640
-    height: int = 480
-    fx: float = 525.0
-    fy: float = 525.0
+    width: int = CAMERA_WIDTH  # px
+    height: int = CAMERA_HEIGHT  # px
+    fx: float = CAMERA_FOCAL_PX  # px
+    fy: float = CAMERA_FOCAL_PX
     position: tuple[float, float, float] = (0.0, -0.42, 0.78)
     look_at: tuple[float, float, float] = (0.0, -0.02, 0.0)
     depth_min: float = 0.4  # m, Kinect's near limit: closer reads 0 (invalid)
@@ -126,10 +127,10 @@ class TwinConfig:
     def ball_mass(self) -> float:
         return self.ball_density * 4.0 / 3.0 * math.pi * self.ball_radius**3
 
-    def replace(self, **changes: object) -> "TwinConfig":
+    def replace(self, **changes: object) -> TwinConfig:
         return dataclasses.replace(self, **changes)
 
-    def validate(self) -> "TwinConfig":
+    def validate(self) -> TwinConfig:
         """Refuse settings that cannot make a sound scene; returns self so it chains."""
         if self.n_balls < 1:
             raise TwinConfigError(f"n_balls={self.n_balls}: the bed needs at least 1 ball")
@@ -170,7 +171,7 @@ class TwinConfig:
         # the lattice may stack above the rim while dropping: allow three rim heights of drop column
         return max(nx, 0) * max(ny, 0) * max(nz, 0) * 3
 
-    def randomized(self, seed: int, *, container_shift: float = 0.03, ball_range: tuple[int, int] | None = None) -> "TwinConfig":
+    def randomized(self, seed: int, *, container_shift: float = 0.03, ball_range: tuple[int, int] | None = None) -> TwinConfig:
         """A copy with container positions shifted by up to `container_shift` m (uniform) and, optionally, the
         ball count drawn from `ball_range`; deterministic in `seed`."""
         rng = np.random.default_rng(seed)

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..geometry import rotation_error
+
 # eq. 2 gains: k1 is the fraction of the remaining error closed per physics step, k2 the derivative weight (s)
 KINEMATIC_K1 = 0.02
 KINEMATIC_K2 = 0.0
@@ -38,38 +40,10 @@ IK_TOLERANCE = 1e-5  # m and rad
 VIA_ACCEPT_ERROR = 1e-3  # m / rad: a via pose reached worse than this counts as out of reach from that start
 
 
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
 def orientation_error(q_target: np.ndarray, q_current: np.ndarray) -> np.ndarray:
-    """Rotation vector (rad, world frame) that takes q_current onto q_target, the short way round."""
-    import mujoco
-
-    neg, dq, out = np.empty(4), np.empty(4), np.empty(3)
-    mujoco.mju_negQuat(neg, q_current)
-    mujoco.mju_mulQuat(dq, q_target, neg)
-    mujoco.mju_quat2Vel(out, dq, 1.0)
-    return out
-
-
-def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    axis = v / angle
-    return np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * axis])
+    """Rotation vector (rad, world frame) that takes q_current onto q_target, the short way round: geometry's
+    `rotation_error` (kept under this name for the twin's callers)."""
+    return rotation_error(q_target, q_current)
 
 
 def kinematic_law(pos: np.ndarray, quat: np.ndarray, f: np.ndarray, df: np.ndarray | None, *, dt: float,
@@ -127,9 +101,6 @@ class ImpedanceController:
         self._eye = np.eye(n)
         self._reg = LAMBDA_DAMPING * np.eye(6)
         self._site_quat = np.zeros(4)
-        self._neg = np.zeros(4)
-        self._dq = np.zeros(4)
-        self._rot_err = np.zeros(3)
         self._inertia = ArmInertia(self.model, self._dofs)
         self._steps_since_dynamics = DYNAMICS_UPDATE_STEPS  # forces an update on the first call
         self._lam = np.eye(6)
@@ -168,10 +139,7 @@ class ImpedanceController:
         qvel = d.qvel[self._dof_slice]
         mujoco.mju_mat2Quat(self._site_quat, d.site_xmat[self.site])
         # rotation error in the world frame: target * current^-1 as a rotation vector
-        mujoco.mju_negQuat(self._neg, self._site_quat)
-        mujoco.mju_mulQuat(self._dq, target_quat, self._neg)
-        mujoco.mju_quat2Vel(self._rot_err, self._dq, 1.0)
-        err = np.concatenate([target_pos - d.site_xpos[self.site], self._rot_err])
+        err = np.concatenate([target_pos - d.site_xpos[self.site], rotation_error(target_quat, self._site_quat)])
         self._steps_since_dynamics += 1
         if self._steps_since_dynamics >= DYNAMICS_UPDATE_STEPS:
             self._update_dynamics(jac)

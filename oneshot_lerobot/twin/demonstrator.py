@@ -6,7 +6,8 @@ unscoop. Seeds vary speeds, key-pose offsets and hand tremor. The scoop's attack
 it needs to be (a person digs in nose-first), which is what self-evaluation later improves.
 
 Orientation convention: the TCP frame has x towards the scoop's lip and z out of the bowl; a pose's orientation is
-R = Rz(yaw) Ry(pitch), so positive pitch is "nose down".
+R = Rz(yaw) Ry(pitch) (`geometry.yaw_pitch_quat`), so positive pitch is "nose down"; poses move along
+`geometry.min_jerk` profiles.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..geometry import min_jerk, yaw_pitch_quat
 from .config import TwinConfig
 
 PHASES = ("idle", "approach", "scoop", "lift", "move_to_goal", "unscoop")
@@ -53,19 +55,6 @@ KEY_POSITION_NOISE = 0.004  # m, uniform per axis per key pose
 KEY_PITCH_NOISE = math.radians(3.0)
 TREMOR_AMPLITUDE = 0.0012  # m
 TREMOR_FREQUENCIES = (2.3, 4.1, 6.7)  # Hz, a hand's physiological tremor band
-
-
-def min_jerk(tau: float) -> float:
-    """Minimum-jerk profile s(tau) on [0, 1]: zero velocity and acceleration at both ends."""
-    tau = min(max(tau, 0.0), 1.0)
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau * tau)
-
-
-def pose_quat(yaw: float, pitch: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of Rz(yaw) Ry(pitch)."""
-    cz, sz = math.cos(yaw / 2), math.sin(yaw / 2)
-    cy, sy = math.cos(pitch / 2), math.sin(pitch / 2)
-    return np.array([cz * cy, -sz * sy, cz * sy, sz * cy])
 
 
 @dataclass(frozen=True)
@@ -109,7 +98,7 @@ class DemoPlan:
     def pose_at(self, t: float, *, tremor: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(TCP position, quaternion w x y z) at time t."""
         pos, yaw, pitch = self.pose_params_at(t, tremor=tremor)
-        return pos, pose_quat(yaw, pitch)
+        return pos, yaw_pitch_quat(yaw, pitch)
 
     def pose_params_at(self, t: float, *, tremor: bool = True) -> tuple[np.ndarray, float, float]:
         """(TCP position, yaw, pitch) at time t."""

@@ -15,9 +15,13 @@ Ground truth (masses, poses, contacts, phase) is only in `info["ground_truth"]`,
 episode time (s).
 
 An episode terminates when the delivery has settled (at least SUCCESS_MIN_TRANSFER in the target, the scoop empty
-and no ball in flight for SETTLED_TIME): nothing can change after that. It is truncated at `max_episode_steps`.
-`info["is_success"]` (and `info["final_info"]["is_success"]` at the end, which `lerobot-eval` reads) is computed
-from ground truth: at least SUCCESS_MIN_TRANSFER in the target container and at most SUCCESS_MAX_SPILL spilled.
+and no ball in flight for SETTLED_TIME): nothing can change after that. The env itself never truncates: gymnasium's
+`TimeLimit` does, at the registered `max_episode_steps` (`gym.make(GYM_ID, max_episode_steps=N)`), or at the
+`max_episode_steps` given to `make_env`. `info["is_success"]` is computed at every step from ground truth: at least
+SUCCESS_MIN_TRANSFER in the target container and at most SUCCESS_MAX_SPILL spilled. At an episode's end the info
+also carries `final_info` = {"is_success": ...}: in a vector env (what `lerobot-eval` runs: SyncVectorEnv with
+same-step autoreset) gymnasium puts the last step's info there itself, and `make_env`'s `EpisodeLimit` wrapper does
+the same for a single env.
 
 `camera_every=k` renders the camera on every k-th step only and repeats the last frame in between, as a camera
 slower than the control loop would (rendering is most of a step's cost on a CPU).
@@ -28,33 +32,39 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
 
+from .. import constants
+from ..constants import CAMERA, CONTROL_RATE, GYM_ID, JOINT_NAMES
+from ..geometry import yaw_pitch_quat
 from .config import TwinConfig
-from .demonstrator import START_HEIGHT, pose_quat
+from .demonstrator import START_HEIGHT
 
-ACTION_NAMES = ("tcp.x", "tcp.y", "tcp.z", "tcp.qw", "tcp.qx", "tcp.qy", "tcp.qz",
-                "force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
-JOINT_STATE_NAMES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
-STATE_NAMES = JOINT_STATE_NAMES + ("tcp.x", "tcp.y", "tcp.z", "tcp.qw", "tcp.qx", "tcp.qy", "tcp.qz",
-                                   "wrench.fx", "wrench.fy", "wrench.fz", "wrench.tx", "wrench.ty", "wrench.tz")
-CONTROL_RATE = 30.0  # Hz, one env step
+# the robot I/O contract lives in constants.py; these names stay importable from here for existing importers
+ACTION_NAMES = constants.ACTION_NAMES
+STATE_NAMES = constants.STATE_NAMES
+JOINT_STATE_NAMES = JOINT_NAMES
+SUCCESS_MIN_TRANSFER = constants.SUCCESS_MIN_TRANSFER_KG  # kg in the target container
+SUCCESS_MAX_SPILL = constants.SUCCESS_MAX_SPILL_KG  # kg outside every container
 WORKSPACE_LOW = np.array([-0.5, -0.5, 0.0])  # m, TCP targets are clipped into this box above the table
 WORKSPACE_HIGH = np.array([0.5, 0.5, 0.6])
 MAX_FORCE = 60.0  # N, |F_d| per axis
 MAX_TORQUE = 5.0  # N m
 OBS_TYPES = ("state", "pixels_agent_pos")
-SUCCESS_MIN_TRANSFER = 0.040  # kg in the target container
-SUCCESS_MAX_SPILL = 0.010  # kg outside every container
 DEFAULT_MAX_EPISODE_STEPS = 450  # 15 s at 30 Hz
 SETTLED_TIME = 0.5  # s: a delivery counts as settled when the scoop is empty and no ball flies for this long
 MAX_CAMERA_EVERY = 30  # env steps between camera frames, at most (1 s at 30 Hz)
+GRAMS_PER_KG = 1000.0
+MAX_CONTAINER_SHIFT = 0.1  # m, per axis
 
 
 def start_pose(cfg: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
     """Where the TCP waits at reset: behind the containers, level, like the demonstrator's start."""
     mid_y = 0.5 * (cfg.source.position[1] + cfg.target.position[1])
-    return np.array([cfg.source.position[0] - 0.12, mid_y, START_HEIGHT]), pose_quat(0.0, 0.0)
+    return np.array([cfg.source.position[0] - 0.12, mid_y, START_HEIGHT]), yaw_pitch_quat(0.0, 0.0)
 
 
 # poses the scooping task visits, used to pick an arm posture that reaches all of them (yaw 0: the scoop points
@@ -71,9 +81,9 @@ def task_poses(cfg: TwinConfig) -> list[tuple[np.ndarray, np.ndarray]]:
     src, tgt = cfg.source, cfg.target
     rim = src.wall + src.inner_size[2]
     return [
-        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), pose_quat(0.0, TASK_DIG_PITCH)),
-        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), pose_quat(0.0, TASK_SCOOPED_PITCH)),
-        (np.array([tgt.position[0], tgt.position[1], rim + TASK_CARRY_HEIGHT]), pose_quat(0.0, TASK_POUR_PITCH)),
+        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), yaw_pitch_quat(0.0, TASK_DIG_PITCH)),
+        (np.array([src.position[0], src.position[1], rim + TASK_DIG_HEIGHT]), yaw_pitch_quat(0.0, TASK_SCOOPED_PITCH)),
+        (np.array([tgt.position[0], tgt.position[1], rim + TASK_CARRY_HEIGHT]), yaw_pitch_quat(0.0, TASK_POUR_PITCH)),
     ]
 
 
@@ -83,190 +93,171 @@ def action_from_pose(pos, quat, wrench=None) -> np.ndarray:
     return np.concatenate([np.asarray(pos), np.asarray(quat), w]).astype(np.float32)
 
 
-def _build_env_class():
-    import gymnasium as gym
-    from gymnasium import spaces
+class ScoopingEnv(gym.Env):
+    """The scooping cell, the robot holding the scoop (module docstring: action, observation, info, episode end).
 
-    from .robot import ArmDriver
-    from .sim import TwinSim
+    Registered as GYM_ID (`register_gym`); `make_env` builds one with a step limit."""
 
-    class _ScoopingEnv(gym.Env):
-        metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_RATE}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_RATE}
 
-        def __init__(self, cfg: TwinConfig | None = None, *, obs_type: str = "pixels_agent_pos",
-                     render_mode: str | None = "rgb_array", container_shift: float = 0.0,
-                     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS, camera_every: int = 1) -> None:
-            if obs_type not in OBS_TYPES:
-                raise ValueError(f"obs_type={obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
-            if container_shift < 0 or container_shift > 0.1:
-                raise ValueError(f"container_shift={container_shift}: must be within [0, 0.1] m")
-            if not 1 <= int(camera_every) <= MAX_CAMERA_EVERY:
-                raise ValueError(f"camera_every={camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
-            if int(max_episode_steps) < 1:
-                raise ValueError(f"max_episode_steps={max_episode_steps}: must be at least 1")
-            self.camera_every = int(camera_every)
-            self._frames = None
-            self._effort = 0.0
-            self._settled_steps = 0
-            self._start_time = 0.0
-            base = (cfg or TwinConfig()).replace(operator="robot")
-            self.base_cfg = base
-            self.obs_type = obs_type
-            self.render_mode = render_mode
-            self.container_shift = container_shift
-            self.max_episode_steps = max_episode_steps
-            self.sim = TwinSim(base)
-            self.arm = ArmDriver(self.sim)
-            cam = base.camera
-            state_space = spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), np.float32)
-            obs = {"agent_pos": state_space}
-            if obs_type == "pixels_agent_pos":
-                obs["pixels"] = spaces.Dict({"kinect": spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8)})
-                obs["depth"] = spaces.Dict({"kinect": spaces.Box(0, 65535, (cam.height, cam.width), np.uint16)})
-            self.observation_space = spaces.Dict(obs)
-            low = np.concatenate([WORKSPACE_LOW, -np.ones(4), -MAX_FORCE * np.ones(3), -MAX_TORQUE * np.ones(3)])
-            high = np.concatenate([WORKSPACE_HIGH, np.ones(4), MAX_FORCE * np.ones(3), MAX_TORQUE * np.ones(3)])
-            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-            self._substep_index = 0
-            self._steps = 0
-            self._last_target_mass = 0.0
+    def __init__(self, cfg: TwinConfig | None = None, *, obs_type: str = "pixels_agent_pos",
+                 render_mode: str | None = "rgb_array", container_shift: float = 0.0, camera_every: int = 1) -> None:
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"obs_type={obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
+        if not 0.0 <= container_shift <= MAX_CONTAINER_SHIFT:
+            raise ValueError(f"container_shift={container_shift}: must be within [0, {MAX_CONTAINER_SHIFT}] m")
+        if not 1 <= int(camera_every) <= MAX_CAMERA_EVERY:
+            raise ValueError(f"camera_every={camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
+        self.camera_every = int(camera_every)
+        self._frames = None
+        self._effort = 0.0
+        self._settled_steps = 0
+        self._start_time = 0.0
+        base = (cfg or TwinConfig()).replace(operator="robot")
+        self.base_cfg = base
+        self.obs_type = obs_type
+        self.render_mode = render_mode
+        self.container_shift = container_shift
+        from .robot import ArmDriver
+        from .sim import TwinSim
 
-        # ------------------------------------------------------------- gym API
-        def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-            super().reset(seed=seed)
-            options = options or {}
-            rng = self.np_random
-            src = np.asarray(self.base_cfg.source.position) + rng.uniform(-1, 1, 2) * self.container_shift
-            tgt = np.asarray(self.base_cfg.target.position) + rng.uniform(-1, 1, 2) * self.container_shift
-            src = np.asarray(options.get("source_xy", src), dtype=float)
-            tgt = np.asarray(options.get("target_xy", tgt), dtype=float)
-            cfg = self.base_cfg.replace(
-                source=dataclasses.replace(self.base_cfg.source, position=tuple(float(v) for v in src)),
-                target=dataclasses.replace(self.base_cfg.target, position=tuple(float(v) for v in tgt)),
-            ).validate()
-            self.sim.cfg = cfg
-            pos, quat = start_pose(cfg)
-            self.arm.plan_start(pos, quat, via=task_poses(cfg))
-            bed_seed = int(rng.integers(0, 2**31 - 1))
-            self.sim.reset(bed_seed, hold=self.arm.hold)
-            self._substep_index = 0
-            self._steps = 0
-            self._last_target_mass = 0.0
-            self._frames = None
-            self._effort = 0.0
-            self._settled_steps = 0
-            self._start_time = self.sim.time
-            return self._observation(), self._info()
+        self.sim = TwinSim(base)
+        self.arm = ArmDriver(self.sim)
+        cam = base.camera
+        state_space = spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), np.float32)
+        obs = {"agent_pos": state_space}
+        if obs_type == "pixels_agent_pos":
+            obs["pixels"] = spaces.Dict({CAMERA: spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8)})
+            obs["depth"] = spaces.Dict({CAMERA: spaces.Box(0, 65535, (cam.height, cam.width), np.uint16)})
+        self.observation_space = spaces.Dict(obs)
+        low = np.concatenate([WORKSPACE_LOW, -np.ones(4), -MAX_FORCE * np.ones(3), -MAX_TORQUE * np.ones(3)])
+        high = np.concatenate([WORKSPACE_HIGH, np.ones(4), MAX_FORCE * np.ones(3), MAX_TORQUE * np.ones(3)])
+        self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        self._substep_index = 0
+        self._steps = 0
+        self._last_target_mass = 0.0
 
-        def step(self, action):
-            action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-            self.arm.command(action[0:3], action[3:7], action[7:13])
-            self.advance(1.0 / CONTROL_RATE)
-            self._steps += 1
-            masses = self.sim.masses()
-            reward = (masses.target - self._last_target_mass) * 1000.0  # g delivered this step
-            self._last_target_mass = masses.target
-            success = masses.target >= SUCCESS_MIN_TRANSFER and masses.spilled <= SUCCESS_MAX_SPILL
-            quiet = masses.scoop < 0.5 * self.base_cfg.ball_mass and masses.in_flight == 0.0
-            self._settled_steps = self._settled_steps + 1 if (quiet and masses.target >= SUCCESS_MIN_TRANSFER) else 0
-            terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
-            truncated = self._steps >= self._step_limit() and not terminated
-            info = self._info(masses)
-            info["is_success"] = bool(success)
-            if terminated or truncated:
-                info["final_info"] = {"is_success": bool(success)}
-            return self._observation(), float(reward), terminated, truncated, info
+    # ------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        rng = self.np_random
+        src = np.asarray(self.base_cfg.source.position) + rng.uniform(-1, 1, 2) * self.container_shift
+        tgt = np.asarray(self.base_cfg.target.position) + rng.uniform(-1, 1, 2) * self.container_shift
+        src = np.asarray(options.get("source_xy", src), dtype=float)
+        tgt = np.asarray(options.get("target_xy", tgt), dtype=float)
+        cfg = self.base_cfg.replace(
+            source=dataclasses.replace(self.base_cfg.source, position=tuple(float(v) for v in src)),
+            target=dataclasses.replace(self.base_cfg.target, position=tuple(float(v) for v in tgt)),
+        ).validate()
+        self.sim.cfg = cfg
+        pos, quat = start_pose(cfg)
+        self.arm.plan_start(pos, quat, via=task_poses(cfg))
+        bed_seed = int(rng.integers(0, 2**31 - 1))
+        self.sim.reset(bed_seed, hold=self.arm.hold)
+        self._substep_index = 0
+        self._steps = 0
+        self._last_target_mass = 0.0
+        self._frames = None
+        self._effort = 0.0
+        self._settled_steps = 0
+        self._start_time = self.sim.time
+        return self._observation(), self._info()
 
-        def advance(self, duration: float) -> int:
-            """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
-            import mujoco
+    def step(self, action):
+        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+        self.arm.command(action[0:3], action[3:7], action[7:13])
+        self.advance(1.0 / CONTROL_RATE)
+        self._steps += 1
+        masses = self.sim.masses()
+        reward = (masses.target - self._last_target_mass) * GRAMS_PER_KG  # g delivered this step
+        self._last_target_mass = masses.target
+        success = masses.target >= SUCCESS_MIN_TRANSFER and masses.spilled <= SUCCESS_MAX_SPILL
+        quiet = masses.scoop < 0.5 * self.base_cfg.ball_mass and masses.in_flight == 0.0
+        self._settled_steps = self._settled_steps + 1 if (quiet and masses.target >= SUCCESS_MIN_TRANSFER) else 0
+        terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
+        info = self._info(masses)
+        info["is_success"] = bool(success)
+        return self._observation(), float(reward), terminated, False, info  # truncation: gymnasium's TimeLimit
 
-            sim = self.sim
-            dt = sim.dt
-            start = self._substep_index
-            stop = int(round((start * dt + duration) / dt))
-            model, data, arm = sim.model, sim.data, self.arm
-            ctrl, qvel = arm.torque_slice, sim.index.arm_dof
-            work = 0.0
-            for _ in range(stop - start):
-                arm.physics_step()
-                mujoco.mj_step(model, data)
-                work += float(np.abs(data.ctrl[ctrl] * data.qvel[qvel]).sum())
-            self._effort += work * dt
-            self._substep_index = stop
-            return stop - start
+    def advance(self, duration: float) -> int:
+        """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
+        import mujoco
 
-        def render(self):
-            return self.sim.render_rgb()
+        sim = self.sim
+        dt = sim.dt
+        start = self._substep_index
+        stop = int(round((start * dt + duration) / dt))
+        model, data, arm = sim.model, sim.data, self.arm
+        ctrl, qvel = arm.torque_slice, sim.index.arm_dof
+        work = 0.0
+        for _ in range(stop - start):
+            arm.physics_step()
+            mujoco.mj_step(model, data)
+            work += float(np.abs(data.ctrl[ctrl] * data.qvel[qvel]).sum())
+        self._effort += work * dt
+        self._substep_index = stop
+        return stop - start
 
-        def close(self):
-            self.sim.close()
+    def render(self):
+        return self.sim.render_rgb()
 
-        # ------------------------------------------------------------- helpers
-        def _step_limit(self) -> int:
-            """`gym.make(..., max_episode_steps=N)` keeps N for its TimeLimit wrapper and never passes it here: the
-            registered spec's limit wins so both truncate at the same step."""
-            spec = getattr(self, "spec", None)
-            if spec is not None and spec.max_episode_steps:
-                return int(spec.max_episode_steps)
-            return self.max_episode_steps
+    def close(self):
+        self.sim.close()
 
-        def state_vector(self) -> np.ndarray:
-            q, _, _ = self.sim.joint_state()
-            pos, quat = self.sim.tcp_pose()
-            return np.concatenate([q, pos, quat, self.sim.wrench()]).astype(np.float32)
+    # ------------------------------------------------------------- helpers
+    def state_vector(self) -> np.ndarray:
+        q, _, _ = self.sim.joint_state()
+        pos, quat = self.sim.tcp_pose()
+        return np.concatenate([q, pos, quat, self.sim.wrench()]).astype(np.float32)
 
-        def _observation(self) -> dict:
-            obs = {"agent_pos": self.state_vector()}
-            if self.obs_type == "pixels_agent_pos":
-                if self._frames is None or self._steps % self.camera_every == 0:
-                    self._frames = self.sim.render_rgbd()
-                rgb, depth = self._frames
-                obs["pixels"] = {"kinect": rgb}
-                obs["depth"] = {"kinect": depth}
-            return obs
+    def _observation(self) -> dict:
+        obs = {"agent_pos": self.state_vector()}
+        if self.obs_type == "pixels_agent_pos":
+            if self._frames is None or self._steps % self.camera_every == 0:
+                self._frames = self.sim.render_rgbd()
+            rgb, depth = self._frames
+            obs["pixels"] = {CAMERA: rgb}
+            obs["depth"] = {CAMERA: depth}
+        return obs
 
-        def _info(self, masses=None) -> dict:
-            gt = self.sim.ground_truth()
-            if masses is not None:
-                gt["mass"] = masses.as_dict()
-            metrics = {"effort_j": self._effort, "time_s": self.sim.time - self._start_time}
-            return {"ground_truth": gt, "metrics": metrics, "is_success": False}
-
-    _ScoopingEnv.__name__ = "ScoopingEnv"
-    _ScoopingEnv.__qualname__ = "ScoopingEnv"
-    return _ScoopingEnv
+    def _info(self, masses=None) -> dict:
+        gt = self.sim.ground_truth()
+        if masses is not None:
+            gt["mass"] = masses.as_dict()
+        metrics = {"effort_j": self._effort, "time_s": self.sim.time - self._start_time}
+        return {"ground_truth": gt, "metrics": metrics, "is_success": False}
 
 
-_ENV_CLASS = None
+class EpisodeLimit(TimeLimit):
+    """Gymnasium's `TimeLimit` as `make_env` wraps the env: truncates at `max_episode_steps` (never on the step that
+    also terminates), puts the last step's `is_success` into `info["final_info"]` as a vector env's autoreset does,
+    and lets attribute reads through to the env (`env.sim`, `env.arm`), as callers of `make_env` expect."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        truncated = bool(truncated and not terminated)
+        if terminated or truncated:
+            info["final_info"] = {"is_success": bool(info.get("is_success", False))}
+        return obs, reward, terminated, truncated, info
+
+    def __getattr__(self, name: str):
+        if name.startswith("__") or name == "env":  # copy/pickle probes, and no recursion before __init__ ran
+            raise AttributeError(name)
+        return getattr(self.env, name)
 
 
-def __getattr__(name: str):
-    """`ScoopingEnv` is built on first access (a gymnasium.Env subclass; importing gymnasium is deferred)."""
-    if name == "ScoopingEnv":
-        return make_env_class()
-    raise AttributeError(name)
-
-
-def make_env_class():
-    """The gymnasium class (built on first use so importing this module does not import gymnasium/mujoco)."""
-    global _ENV_CLASS
-    if _ENV_CLASS is None:
-        _ENV_CLASS = _build_env_class()
-    return _ENV_CLASS
-
-
-def make_env(cfg: TwinConfig | None = None, **kwargs):
-    """A ready `ScoopingEnv`."""
-    return make_env_class()(cfg, **kwargs)
-
-
-GYM_ID = "oneshot_lerobot/Scooping-v0"
+def make_env(cfg: TwinConfig | None = None, *, max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS,
+             **kwargs) -> EpisodeLimit:
+    """A ready `ScoopingEnv` (keyword arguments as its constructor's) inside `EpisodeLimit(max_episode_steps)`."""
+    if int(max_episode_steps) < 1:
+        raise ValueError(f"max_episode_steps={max_episode_steps}: must be at least 1")
+    return EpisodeLimit(ScoopingEnv(cfg, **kwargs), max_episode_steps=int(max_episode_steps))
 
 
 def register_gym() -> None:
-    """Register the twin with gymnasium under GYM_ID (idempotent)."""
-    import gymnasium as gym
-
+    """Register the twin with gymnasium under GYM_ID (idempotent); `gym.make(GYM_ID, max_episode_steps=N)` overrides
+    the default step limit of gymnasium's TimeLimit."""
     if GYM_ID not in gym.registry:
-        gym.register(GYM_ID, entry_point="oneshot_lerobot.twin.env:make_env", max_episode_steps=DEFAULT_MAX_EPISODE_STEPS)
+        gym.register(id=GYM_ID, entry_point="oneshot_lerobot.twin.env:ScoopingEnv",
+                     max_episode_steps=DEFAULT_MAX_EPISODE_STEPS)

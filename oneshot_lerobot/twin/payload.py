@@ -25,7 +25,7 @@ class PayloadEstimator:
     tool_com: np.ndarray
 
     @staticmethod
-    def for_sim(sim) -> "PayloadEstimator":
+    def for_sim(sim) -> PayloadEstimator:
         """The scoop's mass and centre of mass, as a calibration run on the empty tool would find them."""
         model, data, ix = sim.model, sim.data, sim.index
         import mujoco

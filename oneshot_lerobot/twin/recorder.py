@@ -25,11 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from .._util import NullProgress
+from ..constants import NS_PER_S
+from ..geometry import wxyz_to_xyzw
 from .config import TwinConfig
 from .demonstrator import make_demo_plan
 
 RECORDING_EPOCH_NS = 1_767_225_600 * 10**9  # 2026-01-01T00:00:00Z
-NS_PER_S = 10**9
 CAMERA_LATENCY_JITTER = 0.004  # s, uniform +- on top of the configured latency
 FT_TRANSPORT_DELAY = 0.0005  # s between the wrench sample and its log time
 JOINT_STATE_RATE = 100.0  # Hz
@@ -232,8 +233,8 @@ def _ground_truth_frames(sim) -> dict[str, np.ndarray]:
 
 
 def _xyzw(quat_wxyz) -> tuple[float, float, float, float]:
-    w, x, y, z = (float(v) for v in quat_wxyz)
-    return (x, y, z, w)
+    """A quaternion as /tf carries it (x y z w), from the twin's w x y z."""
+    return tuple(float(v) for v in wxyz_to_xyzw(quat_wxyz))
 
 
 def _progress(total_frames: int, enabled: bool, desc: str):

@@ -6,12 +6,17 @@ towards the target by the kinematic law and the impedance law turns the set-poin
 
 from __future__ import annotations
 
-from ..errors import OneShotError
-
 import numpy as np
 
+from ..errors import OneShotError
 from .baxter import HOME_QPOS
-from .control import ImpedanceController, kinematic_law, orientation_error, solve_ik_for_task, solve_ik_multistart
+from .control import (
+    ImpedanceController,
+    kinematic_law,
+    orientation_error,
+    solve_ik_for_task,
+    solve_ik_multistart,
+)
 
 IK_RANDOM_STARTS = 24
 IK_SEED = 12345  # the multi-start IK is deterministic

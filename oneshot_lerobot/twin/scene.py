@@ -13,15 +13,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from ..constants import CAMERA, CAMERA_HEIGHT, CAMERA_WIDTH
+from ..geometry import look_at_quat
 from .config import ContainerConfig, ScoopConfig, TwinConfig
 from .markers import (
+    QUIET_ZONE_FRACTION,
     SCOOP_BACK_MARKER_ID,
     SCOOP_MARKER_ID,
     SOURCE_MARKER_ID,
     TARGET_MARKER_ID,
-    QUIET_ZONE_FRACTION,
     MarkerPlacement,
     marker_texture_rgb,
 )
@@ -73,7 +74,7 @@ class ScoopGeometry:
     handle_end: np.ndarray  # (3,) where the handle meets the back wall
 
     @staticmethod
-    def of(cfg: ScoopConfig) -> "ScoopGeometry":
+    def of(cfg: ScoopConfig) -> ScoopGeometry:
         back_offset = cfg.handle_length * np.array([math.cos(cfg.handle_rise), 0.0, -math.sin(cfg.handle_rise)])
         handle_end = back_offset
         tcp = handle_end + np.array([cfg.wall + cfg.bowl_length / 2.0, 0.0, -cfg.wall_height])
@@ -223,7 +224,7 @@ def index_model(model, cfg: TwinConfig, geometry: ScoopGeometry, markers: tuple[
         ft_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ft_site"),
         force_adr=int(model.sensor_adr[force_id]),
         torque_adr=int(model.sensor_adr[torque_id]),
-        camera=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "kinect"),
+        camera=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA),
         hand_qpos=hand_qpos,
         hand_actuators=hand_act,
         hand_body=int(hand_body),
@@ -253,8 +254,8 @@ def _set_options(spec, cfg: TwinConfig) -> None:
     if cfg.render_quality == "fast":
         vis.quality.numslices = SPHERE_SLICES_FAST
         vis.quality.numstacks = SPHERE_STACKS_FAST
-    vis.global_.offwidth = max(cfg.camera.width, 640)
-    vis.global_.offheight = max(cfg.camera.height, 480)
+    vis.global_.offwidth = max(cfg.camera.width, CAMERA_WIDTH)
+    vis.global_.offheight = max(cfg.camera.height, CAMERA_HEIGHT)
     vis.map.znear = 0.01
     vis.map.zfar = 50.0
 
@@ -415,22 +416,9 @@ def _add_balls(spec, cfg: TwinConfig) -> None:
                    friction=[cfg.physics.ball_friction, 0.005, 0.0001], solref=list(BALL_CONTACT_SOLREF), condim=3)
 
 
-def camera_quat_wxyz(position, look_at) -> list[float]:
-    """MuJoCo camera orientation looking from `position` at `look_at` with image-up towards world +z."""
-    forward = np.asarray(look_at, float) - np.asarray(position, float)
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    if np.linalg.norm(right) < 1e-9:  # looking straight down: image-up is world +y
-        right = np.cross(forward, [0.0, 1.0, 0.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    x, y, z, w = Rotation.from_matrix(np.column_stack([right, up, -forward])).as_quat()
-    return [w, x, y, z]
-
-
 def _add_camera(spec, cfg: TwinConfig) -> None:
     cam = cfg.camera
-    spec.worldbody.add_camera(name="kinect", pos=list(cam.position), quat=camera_quat_wxyz(cam.position, cam.look_at),
+    spec.worldbody.add_camera(name=CAMERA, pos=list(cam.position), quat=list(look_at_quat(cam.position, cam.look_at)),
                               fovy=cam.fovy_deg)
 
 
@@ -438,9 +426,9 @@ def _attach_user_arm(spec, cfg: TwinConfig):
     """Attach another arm's MJCF (e.g. a user's Baxter or Sawyer) at the robot base; the scoop hangs from the
     body that carries `cfg.arm_ee_site`. Its actuators must be torque motors on joints named s0..w2 or the env's
     controller cannot drive it."""
-    import mujoco
-
     import warnings
+
+    import mujoco
 
     arm = mujoco.MjSpec.from_file(cfg.arm_mjcf)
     frame = spec.worldbody.add_frame(pos=list(cfg.robot_base))

@@ -204,12 +204,9 @@ class TwinSim:
 
     def _ensure_renderer(self):
         if self._renderer is None:
-            import mujoco
+            from .rendering import make_renderer
 
-            from .rendering import ensure_gl_backend
-
-            ensure_gl_backend()
-            self._renderer = mujoco.Renderer(self.model, height=self.cfg.camera.height, width=self.cfg.camera.width)
+            self._renderer = make_renderer(self.model, height=self.cfg.camera.height, width=self.cfg.camera.width)
         return self._renderer
 
     def close(self) -> None:

@@ -45,5 +45,8 @@ def fake_policy_folder(root: Path) -> Path:
     np.savez(root / "tracked_poses.npz", tool=src, object_source=src, object_target=tgt)
     K = [[SMALL_F, 0, (SMALL_WIDTH - 1) / 2], [0, SMALL_F, (SMALL_HEIGHT - 1) / 2], [0, 0, 1]]
     (root / "camera.json").write_text(json.dumps({"width": SMALL_WIDTH, "height": SMALL_HEIGHT, "K": K}))
-    (root / "skill_sequence.json").write_text(json.dumps({"skills": [{"skill": "scoop"}, {"skill": "pour_custom"}]}))
+    from oneshot_lerobot.policies.oneshot.policy_folder import SKILL_SEQUENCE_FORMAT
+
+    sequence = {"format": SKILL_SEQUENCE_FORMAT, "skills": [{"skill": "scoop"}, {"skill": "pour_custom"}]}
+    (root / "skill_sequence.json").write_text(json.dumps(sequence))
     return root

@@ -13,7 +13,14 @@ import numpy as np
 import pytest
 
 from tests.conftest import REPO_ROOT
-from tests.evaluation import NOMINAL_SOURCE, NOMINAL_TARGET, SMALL_HEIGHT, SMALL_WIDTH, fake_policy_folder, hold_factory
+from tests.evaluation import (
+    NOMINAL_SOURCE,
+    NOMINAL_TARGET,
+    SMALL_HEIGHT,
+    SMALL_WIDTH,
+    fake_policy_folder,
+    hold_factory,
+)
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 SCRIPTED_STEPS = 20

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from oneshot_lerobot.perception.camera import CameraModel, matrix_to_pose, pose_to_matrix
+from oneshot_lerobot.geometry import matrix_from_pose_xyzw, pose_xyzw_from_matrix
+from oneshot_lerobot.perception.camera import CameraModel
 from oneshot_lerobot.perception.errors import PerceptionError
 
 INFO = {
@@ -28,7 +29,7 @@ def _write(tmp_path, cameras):
 def test_from_conversion_and_round_trips(tmp_path):
     cam = CameraModel.from_conversion(_write(tmp_path, {"kinect": INFO}))
     assert cam.name == "kinect" and (cam.width, cam.height) == (640, 480) and cam.parent == "world"
-    pose = matrix_to_pose(cam.world_from_camera)
+    pose = pose_xyzw_from_matrix(cam.world_from_camera)
     expected = np.array(INFO["extrinsics"]["pose_xyz_qxyzw"])
     np.testing.assert_allclose(pose[:3], expected[:3], atol=1e-12)
     np.testing.assert_allclose(pose[3:], -expected[3:], atol=1e-12)  # the same rotation, written with w >= 0
@@ -74,7 +75,7 @@ def test_depth_points():
 def test_pose_matrix_round_trip():
     pose = np.array([0.1, -0.2, 0.3, 0.2, -0.3, 0.1, 0.9])
     pose[3:] /= np.linalg.norm(pose[3:])
-    np.testing.assert_allclose(matrix_to_pose(pose_to_matrix(pose)), pose, atol=1e-12)
+    np.testing.assert_allclose(pose_xyzw_from_matrix(matrix_from_pose_xyzw(pose)), pose, atol=1e-12)
 
 
 @pytest.mark.parametrize("cameras, needle", [

@@ -6,11 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from oneshot_lerobot.geometry import matrix_from_pose_xyzw, rotation_angle
 from oneshot_lerobot.perception.camera import CameraModel
 from oneshot_lerobot.perception.estimator import MarkerPoseEstimator
-from oneshot_lerobot.perception.objects import twin_objects
-from oneshot_lerobot.perception.poses import matrix_from_pose, rotation_angle_deg
+from oneshot_lerobot.twin.object_database import twin_objects
 from tests.perception.conftest import full_camera_config
+
+
+def _angle_deg(q_a, q_b):
+    """deg between quaternions of the same order (the poses' x y z w)."""
+    return np.degrees(rotation_angle(q_a, q_b))
 
 # hand qpos: TCP x y z (m), yaw pitch roll (rad): carrying, tilted, turned, nose-down, turned 90 deg, pouring (the
 # handle's marker 0 turns away, the flag's marker 3 behind the bowl faces the camera), and out of the picture
@@ -44,7 +49,7 @@ def rendered():
         cam_pos, cam_quat = sim.camera_pose()
         camera = CameraModel(K=cfg.camera.intrinsics(), D=np.zeros(5), width=cfg.camera.width,
                              height=cfg.camera.height,
-                             world_from_camera=matrix_from_pose(np.concatenate([cam_pos, _xyzw(cam_quat)])))
+                             world_from_camera=matrix_from_pose_xyzw(np.concatenate([cam_pos, _xyzw(cam_quat)])))
         frames = []
         for hand in HAND_POSES + [OUT_OF_VIEW]:
             sim.data.qpos[ix.hand_qpos] = hand
@@ -64,7 +69,7 @@ def rendered():
 
 def _errors(obs, truth):
     return (float(np.linalg.norm(obs.pose[:3] - truth[:3])) * 1000.0,
-            float(rotation_angle_deg(obs.pose[3:], truth[3:])))
+            float(_angle_deg(obs.pose[3:], truth[3:])))
 
 
 def test_poses_from_rgbd(rendered):
@@ -120,7 +125,7 @@ def test_texture_convention(rendered):
     for hand, rgb, _, truth in frames[:-1]:
         for det in est.detect(rgb):
             obj, marker = table[det.marker_id]
-            T = matrix_from_pose(truth[obj.id]) @ marker.object_from_marker()
+            T = matrix_from_pose_xyzw(truth[obj.id]) @ marker.object_from_marker()
             corners_world = marker.corners() @ T[:3, :3].T + T[:3, 3]
             expected = camera.project(camera.world_to_camera(corners_world))
             gap = np.linalg.norm(det.corners - expected, axis=1)

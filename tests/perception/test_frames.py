@@ -54,7 +54,8 @@ def test_second_episode_frames_match_lerobot(two_episodes):
 
 def test_small_images_show_no_markers(two_episodes):
     """At 160x120 the markers are a few pixels wide: the tracker says so instead of returning empty tracks."""
-    from oneshot_lerobot.perception import PerceptionError, track_episode, twin_objects
+    from oneshot_lerobot.perception import PerceptionError, track_episode
+    from oneshot_lerobot.twin.object_database import twin_objects
 
     with pytest.raises(PerceptionError, match=r"no object of the database .*was seen: scoop \(markers 0, 3\), source "
                                               r"\(marker 1\), target \(marker 2\); marker ids seen in the episode "

@@ -1,86 +1,22 @@
-"""The object database: the shipped twin file is what the twin generates, it round-trips, and bad files are refused
-with one line naming the key."""
+"""The object database format: it round-trips, user files in the same format load, and bad files are refused with
+one line naming the key. (That the shipped twin file is what the twin generates is tests/twin/test_object_database.)
+The twin's database serves as a valid example, read from the shipped file: perception never imports the twin."""
 
 from __future__ import annotations
 
 import copy
 
-import numpy as np
 import pytest
 import yaml
 
 from oneshot_lerobot.perception.errors import ObjectDatabaseError
-from oneshot_lerobot.perception.objects import (
-    dump_objects,
-    load_objects,
-    parse_objects,
-    save_objects,
-    twin_object_database,
-)
+from oneshot_lerobot.perception.objects import dump_objects, load_objects, parse_objects, save_objects
 from tests.perception.conftest import TWIN_OBJECTS
 
 
 @pytest.fixture(scope="module")
 def twin_content():
-    return twin_object_database()
-
-
-def test_shipped_file_is_what_the_default_twin_generates(twin_content):
-    shipped = yaml.safe_load(TWIN_OBJECTS.read_text())
-    assert shipped == twin_content, (
-        "datasets/objects/twin_cell.yaml is stale: regenerate it with "
-        "`python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`")
-
-
-def test_twin_database_content(twin_content):
-    db = parse_objects(twin_content)
-    assert db.ids == ("scoop", "source", "target")
-    assert db.aruco_dictionary == "DICT_4X4_50"
-    scoop, source = db["scoop"], db["source"]
-    assert (scoop.object_class, scoop.shape, source.object_class, source.shape) == ("tool", "scoop", "container", "open_box")
-    assert scoop.mass == pytest.approx(0.18) and source.mass == pytest.approx(0.4)
-    assert set(scoop.states) == {"empty", "filled"} and set(source.states) == {"empty", "filled"}
-    assert {mid: o.id for mid, (o, _) in db.marker_table().items()} == {0: "scoop", 3: "scoop", 1: "source",
-                                                                          2: "target"}
-    assert [m.marker_id for m in scoop.markers] == [0, 3]  # the handle's, and the flag's behind the bowl
-    # printed squares: 69 of the 96 texels of a plate 1.4x the nominal size
-    assert scoop.markers[0].size == pytest.approx(0.03 * 1.4 * 69 / 96)
-    assert source.markers[0].size == pytest.approx(0.045 * 1.4 * 69 / 96)
-    assert db.marker_table()[2][0].id == "target"
-
-
-def test_marker_poses_match_the_rendered_plates(twin_content):
-    """Each database marker, put on its object's pose in the compiled twin, sits on its plate's top face centre."""
-    import mujoco
-
-    from oneshot_lerobot.twin.config import TwinConfig
-    from oneshot_lerobot.twin.scene import MARKER_PLATE_THICKNESS, build_model
-
-    model, index = build_model(TwinConfig(n_balls=1))
-    data = mujoco.MjData(model)
-    data.qpos[index.hand_qpos] = [0.02, -0.03, 0.2, 0.4, 0.3, -0.2]
-    mujoco.mj_forward(model, data)
-    db = parse_objects(twin_content)
-
-    def object_pose(oid):
-        if oid == "scoop":
-            R, p = data.site_xmat[index.tcp_site].reshape(3, 3), data.site_xpos[index.tcp_site]
-        else:
-            body = index.source_body if oid == "source" else index.target_body
-            R, p = data.xmat[body].reshape(3, 3), data.xpos[body]
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, p
-        return T
-
-    for obj, m in ((o, m) for o in db for m in o.markers):
-        T = object_pose(obj.id) @ m.object_from_marker()
-        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"marker_{m.marker_id}")
-        plate_R = data.geom_xmat[gid].reshape(3, 3)
-        face = data.geom_xpos[gid] + plate_R[:, 2] * MARKER_PLATE_THICKNESS
-        np.testing.assert_allclose(T[:3, :3], plate_R, atol=1e-6)
-        # the black square's centre is half a texel left of and above the plate's (the quiet zone's odd texel)
-        texel = m.size / 69
-        np.testing.assert_allclose(plate_R.T @ (T[:3, 3] - face), [-texel / 2, texel / 2, 0.0], atol=1e-7)
+    return yaml.safe_load(TWIN_OBJECTS.read_text())
 
 
 def test_round_trip(tmp_path, twin_content):
@@ -93,20 +29,6 @@ def test_round_trip(tmp_path, twin_content):
     assert again.to_dict() == twin_content
     assert parse_objects(yaml.safe_load(dump_objects(again))) == db
     assert again.source == str(path)
-
-
-def test_a_config_change_reaches_the_database():
-    import dataclasses
-
-    from oneshot_lerobot.twin.config import TwinConfig
-
-    base = TwinConfig()
-    wide = base.replace(target=dataclasses.replace(base.target, inner_size=(0.16, 0.11, 0.07)))
-    content = twin_object_database(wide)
-    target = next(o for o in content["objects"] if o["id"] == "target")
-    assert target["dimensions"]["inner_length"] == pytest.approx(0.16)
-    assert target["markers"][0]["position"][2] == pytest.approx(0.07 + 0.002)
-    assert content != twin_object_database(base)
 
 
 def test_user_objects_in_the_same_format(tmp_path):
@@ -193,16 +115,16 @@ def test_validation_errors_name_the_key(twin_content, edit, needle):
     assert "\n" not in message
 
 
-def test_file_errors(tmp_path):
+def test_file_errors(tmp_path, twin_content):
     with pytest.raises(ObjectDatabaseError, match="no such object database file"):
         load_objects(tmp_path / "missing.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("objects: [\n  - id: a\n")
-    with pytest.raises(ObjectDatabaseError, match=r"bad.yaml: not valid YAML \(line"):
+    with pytest.raises(ObjectDatabaseError, match=r"bad.yaml: object database is not valid YAML at line \d"):
         load_objects(bad)
     listed = tmp_path / "list.yaml"
     listed.write_text("- a\n- b\n")
     with pytest.raises(ObjectDatabaseError, match="expected a mapping"):
         load_objects(listed)
     with pytest.raises(ObjectDatabaseError, match="no object 'bowl'"):
-        parse_objects(twin_object_database()).select(["bowl"])
+        parse_objects(twin_content).select(["bowl"])

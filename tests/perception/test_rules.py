@@ -7,8 +7,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from oneshot_lerobot.perception.poses import rotation_angle_deg
+from oneshot_lerobot.geometry import rotation_angle
 from oneshot_lerobot.perception.tracker import MAX_GAP, MAX_HOLD, apply_track_rules
+
+
+def _angle_deg(q_a, q_b):
+    """deg between quaternions of the same order (the poses' x y z w)."""
+    return np.degrees(rotation_angle(q_a, q_b))
 
 N = 80
 
@@ -33,7 +38,7 @@ def test_all_seen_is_seen_and_unchanged_for_uniform_motion():
     poses, c, status = apply_track_rules(truth, conf)
     assert set(status) == {"seen"}
     np.testing.assert_allclose(poses[:, :3], truth[:, :3], atol=1e-9)
-    assert rotation_angle_deg(poses[:, 3:], truth[:, 3:]).max() < 1e-6
+    assert _angle_deg(poses[:, 3:], truth[:, 3:]).max() < 1e-6
     np.testing.assert_allclose(c, 0.9)
 
 
@@ -46,7 +51,7 @@ def test_gap_of_max_gap_frames_is_interpolated():
     assert status[19] == "seen" and status[20 + MAX_GAP] == "seen"
     # uniform motion: linear position and slerp rotation give the truth back
     np.testing.assert_allclose(poses[list(gap), :3], truth[list(gap), :3], atol=1e-9)
-    assert rotation_angle_deg(poses[list(gap), 3:], truth[list(gap), 3:]).max() < 1e-6
+    assert _angle_deg(poses[list(gap), 3:], truth[list(gap), 3:]).max() < 1e-6
     # confidence falls towards the middle of the gap and stays below the detections'
     mid = 20 + MAX_GAP // 2
     assert 0 < c[mid] < c[20] < 0.9 and c[mid] < c[20 + MAX_GAP - 1] < 0.9
@@ -110,7 +115,7 @@ def test_an_outlier_is_dropped_and_interpolated():
     poses, _, status = apply_track_rules(raw, conf)
     assert status[40] == "interpolated" and status[50] == "interpolated"
     assert np.linalg.norm(poses[40, :3] - truth[40, :3]) < 1e-6
-    assert rotation_angle_deg(poses[50, 3:], truth[50, 3:]) < 1e-3
+    assert _angle_deg(poses[50, 3:], truth[50, 3:]) < 1e-3
 
 
 def test_repeated_frames_follow_their_original():
@@ -141,7 +146,7 @@ def test_smoothing_averages_noise_on_a_still_object_and_keeps_a_swung_one():
     raw_err = np.linalg.norm(noisy[:, :3] - still[:, :3], axis=1)
     err = np.linalg.norm(poses[:, :3] - still[:, :3], axis=1)
     assert np.sqrt(np.mean(err**2)) < 0.75 * np.sqrt(np.mean(raw_err**2))
-    assert np.mean(rotation_angle_deg(poses[:, 3:], still[:, 3:])) < 0.8 * np.mean(rotation_angle_deg(noisy[:, 3:], still[:, 3:]))
+    assert np.mean(_angle_deg(poses[:, 3:], still[:, 3:])) < 0.8 * np.mean(_angle_deg(noisy[:, 3:], still[:, 3:]))
     # an accelerating scoop (quadratic path) is not dragged towards its neighbours
     t = np.arange(N)
     swung = still.copy()

@@ -4,15 +4,26 @@ the frame reader against LeRobot's own, and the errors for inputs perception can
 from __future__ import annotations
 
 import json
-
 import re
 
 import numpy as np
 import pytest
 
-from oneshot_lerobot.perception import PerceptionError, TrackedEpisode, load_objects, parse_objects, track_episode
-from oneshot_lerobot.perception.poses import rotation_angle_deg
+from oneshot_lerobot.dataset_io.reading import DatasetError
+from oneshot_lerobot.geometry import rotation_angle
+from oneshot_lerobot.perception import (
+    PerceptionError,
+    TrackedEpisode,
+    load_objects,
+    parse_objects,
+    track_episode,
+)
 from tests.perception.conftest import TWIN_OBJECTS, shallow_copy
+
+
+def _angle_deg(q_a, q_b):
+    """deg between quaternions of the same order (the poses' x y z w)."""
+    return np.degrees(rotation_angle(q_a, q_b))
 
 GT = {"scoop": "ground_truth.scoop_pose", "source": "ground_truth.source_pose", "target": "ground_truth.target_pose"}
 
@@ -39,7 +50,7 @@ def test_accuracy_and_status(demo_dataset, demo_tracks):
         np.testing.assert_allclose(np.linalg.norm(tr.poses[~lost, 3:], axis=1), 1.0, atol=1e-9)
         used = np.isin(tr.status, ("seen", "interpolated"))
         pos = np.linalg.norm(tr.poses[used, :3] - gt[oid][used, :3], axis=1) * 1000
-        rot = rotation_angle_deg(tr.poses[used, 3:], gt[oid][used, 3:])
+        rot = _angle_deg(tr.poses[used, 3:], gt[oid][used, 3:])
         assert np.sqrt(np.mean(pos**2)) < 10.0 and np.sqrt(np.mean(rot**2)) < 5.0, oid
         seen = tr.status == "seen"
         pos_seen = np.linalg.norm(tr.poses[seen, :3] - gt[oid][seen, :3], axis=1) * 1000
@@ -141,9 +152,10 @@ def test_no_depth_or_no_rgb(tmp_path, demo_dataset):
     _edit_json(no_rgb / "meta" / "info.json", lambda d: d["features"].pop("observation.images.kinect"))
     with pytest.raises(PerceptionError, match=r"has no RGB feature \(observation.images.<camera>"):
         track_episode(no_rgb, db)
-    with pytest.raises(PerceptionError, match="not a LeRobot dataset root"):
+    with pytest.raises(DatasetError, match="not a LeRobot dataset"):  # the dataset reader's error, not perception's
         track_episode(tmp_path, db)
-    with pytest.raises(PerceptionError, match=r"no episode 3 \(episodes: 0\.\.0\)|no episode 3 \(episodes: 0\)"):
+    assert not (tmp_path / "meta").exists()  # refused before LeRobot could fall back to the hub and leave meta/ behind
+    with pytest.raises(DatasetError, match=r"no episode 3 \(episodes: 0\.\.0\)"):
         track_episode(demo_dataset, db, episode=3)
 
 

@@ -38,7 +38,7 @@ def scoop_demo(flicker_at: int | None = None):
         (np.array([0.0, -0.13, 0.16]), 1.2, 25),    # pour
         (np.array([0.0, -0.13, 0.16]), 1.2, 20),
     ]
-    pos, pitch, bounds = [keys[0][0][None]], [np.array([keys[0][1]])], []
+    pos, pitch = [keys[0][0][None]], [np.array([keys[0][1]])]
     for (p0, a0, _), (p1, a1, n) in zip(keys[:-1], keys[1:]):
         pos.append(_min_jerk(p0, p1, n))
         pitch.append(np.linspace(a0, a1, n))

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from oneshot_lerobot.skills.spec import SkillSpec
 from tests.conftest import REPO_ROOT
 
 OBJECTS = REPO_ROOT / "datasets" / "objects" / "twin_cell.yaml"
@@ -54,7 +55,7 @@ def context_for(env, gains=None):
 
 def relative_path(ctx, reference: str, world_points: list[tuple[np.ndarray, np.ndarray]], n: int) -> list[list[float]]:
     """A min-jerk path through world poses, expressed in the reference object's frame (as a skill sequence stores X_i)."""
-    from oneshot_lerobot.skills.poses import min_jerk, quat_conj, quat_mul, slerp
+    from oneshot_lerobot.geometry import min_jerk, quat_conj, quat_mul, slerp
 
     origin, rot = ctx.world.frame(reference)
     ref_q = ctx.world.objects[reference].pose[3:]
@@ -99,8 +100,8 @@ def run_skill(env, ctx, skill, state_vec, max_steps: int = 400):
 
 
 def test_kinematic_reach_converges(arm_env):
+    from oneshot_lerobot.geometry import quat_mul, rotation_error, yaw_quat
     from oneshot_lerobot.skills.library import GOAL, Approach
-    from oneshot_lerobot.skills.poses import quat_mul, rotation_error, yaw_quat
 
     env, ctx = arm_env, context_for(arm_env)
     state = tare(env, ctx)
@@ -110,7 +111,7 @@ def test_kinematic_reach_converges(arm_env):
     q1 = quat_mul(quat_mul(yaw_quat(0.1), pitch), q0)
     spec = {"skill": "approach", "reference_object": "source",
             "relative_trajectory": {"values": relative_path(ctx, "source", [(p0, q0), (p1, q1)], 40)}}
-    skill = Approach(spec, 30.0)
+    skill = Approach(SkillSpec.from_json(spec), 30.0)
     log = run_skill(env, ctx, skill, state)
     final = log[-1][0]
     assert skill.outcome == GOAL, skill.reason
@@ -130,7 +131,7 @@ def test_reach_to_an_unreachable_pose_times_out_and_says_so(arm_env):
     below_table[:2] = [0.02, 0.0]
     spec = {"skill": "approach", "reference_object": "source",
             "relative_trajectory": {"values": relative_path(ctx, "source", [(p0, q0), (below_table, q0)], 30)}}
-    skill = Approach(spec, 30.0)
+    skill = Approach(SkillSpec.from_json(spec), 30.0)
     run_skill(env, ctx, skill, state)
     assert skill.outcome == TIMEOUT
     assert "not reached" in skill.reason and "mm" in skill.reason
@@ -139,8 +140,8 @@ def test_reach_to_an_unreachable_pose_times_out_and_says_so(arm_env):
 def test_impedance_skill_holds_a_commanded_contact_force(arm_env):
     """Move to contact on the bare table between the containers with F_d = 8 N down, then slide along it with the
     same F_d: the wrist F/T must feel the commanded force back (eq. 3's J^T F_d at work), within 2.5 N."""
+    from oneshot_lerobot.geometry import yaw_quat
     from oneshot_lerobot.skills.library import GOAL, MoveToContact, MoveWithContact
-    from oneshot_lerobot.skills.poses import yaw_quat
 
     env, ctx = arm_env, context_for(arm_env)
     sim = env.unwrapped.sim
@@ -152,18 +153,18 @@ def test_impedance_skill_holds_a_commanded_contact_force(arm_env):
     p0, q0 = state[7:10].astype(float), state[10:14].astype(float)
     from oneshot_lerobot.skills.library import Approach
 
-    go = Approach({"skill": "approach", "reference_object": "source",
-                   "relative_trajectory": {"values": relative_path(ctx, "source", [(p0, q0), (above, q_level)], 45)}}, 30.0)
+    go = Approach(SkillSpec.from_json({"skill": "approach", "reference_object": "source", "relative_trajectory": {
+        "values": relative_path(ctx, "source", [(p0, q0), (above, q_level)], 45)}}), 30.0)
     log = run_skill(env, ctx, go, state)
     assert go.outcome == GOAL, go.reason
-    touch = MoveToContact({"skill": "move_to_contact", "reference_object": "source",
-                           "relative_trajectory": {"values": relative_path(
-                               ctx, "source", [(above, q_level), (on_table + [0, 0, 0.01], q_level)], 30)}}, 30.0)
+    touch = MoveToContact(SkillSpec.from_json({"skill": "move_to_contact", "reference_object": "source",
+                                               "relative_trajectory": {"values": relative_path(
+                               ctx, "source", [(above, q_level), (on_table + [0, 0, 0.01], q_level)], 30)}}), 30.0)
     log = run_skill(env, ctx, touch, _vec(log[-1][0]))
     assert touch.outcome == GOAL, touch.reason
-    slide = MoveWithContact({"skill": "move_with_contact", "reference_object": "source",
-                             "relative_trajectory": {"values": relative_path(
-                                 ctx, "source", [(on_table, q_level), (on_table + [0.03, 0, 0], q_level)], 45)}}, 30.0)
+    slide = MoveWithContact(SkillSpec.from_json({"skill": "move_with_contact", "reference_object": "source",
+                                                 "relative_trajectory": {"values": relative_path(
+                                 ctx, "source", [(on_table, q_level), (on_table + [0.03, 0, 0], q_level)], 45)}}), 30.0)
     log = run_skill(env, ctx, slide, _vec(log[-1][0]), max_steps=60)
     normal = np.array([f[2] for _, _, f in log[15:]])  # after the first half second
     assert np.all(np.array([w[2] for _, w, _ in log]) == pytest.approx(-ctx.gains.CONTACT_FORCE))
@@ -177,13 +178,13 @@ def _vec(state) -> np.ndarray:
 
 
 def test_retargeting_moves_and_turns_the_motion_with_its_object(arm_env):
+    from oneshot_lerobot.geometry import quat_mul, yaw_quat
     from oneshot_lerobot.skills.library import Approach
-    from oneshot_lerobot.skills.poses import quat_mul, yaw_quat
 
     ctx = context_for(arm_env)
     est = ctx.world.objects["source"]
     rel = [[0.05, 0.0, 0.1, 0, 0, 0, 1], [0.05, 0.0, 0.05, 0, 0, 0, 1]]
-    skill = Approach({"skill": "approach", "reference_object": "source", "relative_trajectory": {"values": rel}}, 30.0)
+    skill = Approach(SkillSpec(skill="approach", reference_object="source", relative_trajectory=np.array(rel)), 30.0)
     before, _ = skill.world_path(ctx)
     est.pose = est.demo_pose.copy()
     est.pose[:2] += [0.03, -0.02]

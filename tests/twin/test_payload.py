@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from oneshot_lerobot.twin.demonstrator import pose_quat
+from oneshot_lerobot.geometry import yaw_pitch_quat
 from oneshot_lerobot.twin.payload import PayloadEstimator
 from oneshot_lerobot.twin.robot import ArmDriver
 from oneshot_lerobot.twin.sim import TwinSim
@@ -19,7 +19,7 @@ def _hold_with_balls(n_in_scoop: int, pitch: float):
     cfg = small_config(operator="robot", n_balls=max(n_in_scoop, 1))
     sim = TwinSim(cfg)
     arm = ArmDriver(sim)
-    pos, quat = np.array([0.0, -0.05, 0.18]), pose_quat(0.0, pitch)
+    pos, quat = np.array([0.0, -0.05, 0.18]), yaw_pitch_quat(0.0, pitch)
     arm.plan_start(pos, quat)
     mujoco.mj_resetData(sim.model, sim.data)
     arm.hold(initial=True)

@@ -42,7 +42,6 @@ def test_bed_settles():
 def test_no_ball_tunnels_through_walls_or_scoop_and_no_nan():
     cfg = small_config(n_balls=80)
     r = cfg.ball_radius
-    geo_holder = {}
     worst = {"floor": 0.0, "wall": 0.0, "scoop": 0.0}
 
     def check(sim, phase):

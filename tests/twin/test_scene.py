@@ -48,9 +48,8 @@ def test_camera_sees_every_marker():
     """Perception will find the scoop and both containers by their ArUco markers: they must be detectable."""
     import cv2
 
-    from oneshot_lerobot.twin.sim import TwinSim
-
     from oneshot_lerobot.twin.config import CameraConfig
+    from oneshot_lerobot.twin.sim import TwinSim
 
     sim = TwinSim(small_config(n_balls=10).replace(camera=CameraConfig()))  # full 640x480 Kinect resolution
     sim.data.qpos[sim.index.hand_qpos] = [0.0, 0.0, 0.2, 0.0, 0.0, 0.0]

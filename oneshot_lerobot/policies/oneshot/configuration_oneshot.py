@@ -13,27 +13,29 @@ from dataclasses import dataclass, field
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from ...twin.env import ACTION_NAMES, STATE_NAMES
+from ...constants import (
+    ACTION,
+    ACTION_DIM,
+    ACTION_NAMES,
+    CAMERA,
+    CAMERA_HEIGHT,
+    CAMERA_WIDTH,
+    OBS_STATE,
+    POLICY_MODES,
+    POLICY_TYPE,
+    STATE_DIM,
+    STATE_NAMES,
+    depth_key,
+    image_key,
+)
+from .policy_folder import FORMAT_VERSION
 
-POLICY_TYPE = "oneshot"
-FORMAT_VERSION = 1  # of the policy folder (config fields + skill files); another version is refused on load
-MODES = ("skills", "replay")  # the skill runtime (paper section III), or the open-loop replay baseline
-DEFAULT_CAMERA = "kinect"
-STATE_DIM = len(STATE_NAMES)  # 20: joints s0..w2 (rad), TCP pose (m, quaternion w first), wrist wrench (N, N m)
-ACTION_DIM = len(ACTION_NAMES)  # 13: TCP target (m, quaternion w first), wrench target F_d (N, N m)
-KINECT_SHAPE_CHW = (3, 480, 640)  # the Kinect's RGB stream as LeRobot hands it to a policy (channels first)
-
-
-def image_key(camera: str) -> str:
-    """The policy input key of a camera's RGB stream (`observation.images.<camera>`)."""
-    return f"{OBS_IMAGES}.{camera}"
-
-
-def depth_key(camera: str) -> str:
-    """The key of a camera's depth stream (`observation.depth.<camera>`, uint16 mm), as datasets store it."""
-    return f"observation.depth.{camera}"
+MODES = POLICY_MODES  # the skill runtime (paper section III), or the open-loop replay baseline
+DEFAULT_CAMERA = CAMERA
+KINECT_SHAPE_CHW = (3, CAMERA_HEIGHT, CAMERA_WIDTH)  # the Kinect's RGB stream as LeRobot hands it to a policy
+__all__ = ["ACTION_DIM", "DEFAULT_CAMERA", "FORMAT_VERSION", "KINECT_SHAPE_CHW", "MODES", "POLICY_TYPE", "STATE_DIM",
+           "OneShotConfig", "depth_key", "image_key"]
 
 
 def _default_inputs() -> dict[str, PolicyFeature]:

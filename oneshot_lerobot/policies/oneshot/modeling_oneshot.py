@@ -3,13 +3,7 @@
 The policy computes actions with one `SkillRuntime` per batch element (one per env of a vector env): the runtime
 perceives the reference objects, then runs each skill of the sequence to its goal state (paper section III).
 Nothing here is gradient-trained; what `oneshot learn`, self-evaluation and coaching produce are files, and they
-live in the policy folder beside LeRobot's own:
-
-    config.json, model.safetensors                      LeRobot (`save_pretrained`)
-    policy_preprocessor.json, policy_postprocessor.json LeRobot processor pipelines
-    skill_sequence.json, objects.yaml, camera.json,     the skill files the runtime reads
-    tracked_poses.npz, skill_classifier.joblib (+ .txt),
-    learn_report.json, timeline.png, tracking/, qtables/
+live in the policy folder beside LeRobot's own (the folder's schema: `policy_folder.py`).
 
 `model.safetensors` holds one real tensor, the demonstrated tool trajectory (`demo_tool_poses`, world frame,
 x y z qx qy qz qw per frame, NaN where perception lost the tool), so that LeRobot's loader has something to load
@@ -21,138 +15,34 @@ what is missing, where, and what to do).
 
 from __future__ import annotations
 
-from ...errors import OneShotError
-
-import json
-import re
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from huggingface_hub.constants import CONFIG_NAME, SAFETENSORS_SINGLE_FILE
-from torch import Tensor
-
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_STATE, POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
+from torch import Tensor
 
-from ...learn import (CAMERA_FILE, CLASSIFIER_FILE, CLASSIFIER_TEXT, OBJECTS_COPY, REPORT_FILE, SKILL_SEQUENCE_FILE,
-                      TIMELINE_FILE, TRACKED_POSES_FILE)
-from .configuration_oneshot import ACTION_DIM, FORMAT_VERSION, POLICY_TYPE, STATE_DIM, OneShotConfig
+from ...constants import ACTION, ACTION_DIM, OBS_STATE, POLICY_TYPE, STATE_DIM
+from . import processor_oneshot  # noqa: F401  (registers the pipeline steps the saved processors name)
+from .configuration_oneshot import OneShotConfig
+from .policy_folder import (
+    CONFIG_FILE,
+    RELEARN,
+    TRACKED_POSES_FILE,
+    WEIGHTS_FILE,
+    PolicyFolderError,
+    check_format_version,
+    check_policy_folder,
+    copy_policy_files,
+    demo_tool_poses,
+    has_preprocessor,
+    resolve_policy_folder,
+)
 
-SKILL_SEQUENCE_FORMAT = "oneshot-lerobot skill sequence v1"
-# what a policy folder holds besides LeRobot's files, copied by save_pretrained (the first four are required)
-REQUIRED_FILES = (SKILL_SEQUENCE_FILE, OBJECTS_COPY, CAMERA_FILE, TRACKED_POSES_FILE)
-OPTIONAL_FILES = (CLASSIFIER_FILE, CLASSIFIER_TEXT, REPORT_FILE, TIMELINE_FILE)
-SKILL_FOLDERS = ("tracking", "qtables")
-PROCESSOR_PREFIXES = (POLICY_PREPROCESSOR_DEFAULT_NAME, POLICY_POSTPROCESSOR_DEFAULT_NAME)
-POSE_WIDTH = 7  # x y z qx qy qz qw
 BYTE_MAX = 255.0
 UINT16_MAX = 65535
-RELEARN = "re-run `oneshot learn --dataset DATASET --out FOLDER` to write a complete policy folder"
-_REPO_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
-
-
-class PolicyFolderError(OneShotError, ValueError):
-    """A policy folder that cannot be loaded or saved: incomplete, from another version, or not a folder."""
-
-
-# ---------------------------------------------------------------------- the policy folder
-def required_files() -> tuple[str, ...]:
-    """The files the runtime needs (its own list where it has one, plus ours)."""
-    try:
-        from ...skills.runtime import PolicyFolderFiles
-    except ImportError:
-        return REQUIRED_FILES
-    return tuple(dict.fromkeys((*PolicyFolderFiles.REQUIRED, *REQUIRED_FILES)))
-
-
-def resolve_policy_folder(path_or_repo_id: str | Path, *, revision: str | None = None,
-                          cache_dir: str | Path | None = None, force_download: bool = False,
-                          token: str | bool | None = None, local_files_only: bool = False) -> Path:
-    """A local policy folder, or a hub repo id downloaded whole (`snapshot_download`: the skill files too)."""
-    text = str(path_or_repo_id)
-    path = Path(text).expanduser()
-    if path.exists():
-        if not path.is_dir():
-            raise PolicyFolderError(f"{path} is not a folder: pass the policy folder `oneshot learn` wrote "
-                                    f"(it holds {SKILL_SEQUENCE_FILE}, {CONFIG_NAME}, ...)")
-        return path
-    if not _REPO_ID.match(text) or text.startswith((".", "/", "~")):
-        raise PolicyFolderError(f"{path}: no such policy folder (and not a hub repo id): {RELEARN}")
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError
-    from huggingface_hub.utils import HFValidationError
-
-    try:
-        local = snapshot_download(text, revision=revision, cache_dir=cache_dir, force_download=force_download,
-                                  token=token, local_files_only=local_files_only)
-    except (HfHubHTTPError, LocalEntryNotFoundError, HFValidationError, OSError) as exc:
-        raise PolicyFolderError(f"{text}: no such local policy folder, and the hub repo could not be downloaded "
-                                f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-                                "check the path or repo id (offline: HF_HUB_OFFLINE=1 uses only the cache)") from None
-    return Path(local)
-
-
-def check_policy_folder(folder: Path, *, lerobot_files: bool = True) -> dict:
-    """Refuse a folder the runtime cannot run; return its skill sequence. `lerobot_files`: also config + weights."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise PolicyFolderError(f"{folder} is not a folder: pass the policy folder `oneshot learn` wrote")
-    needed = list(required_files()) + ([CONFIG_NAME, SAFETENSORS_SINGLE_FILE] if lerobot_files else [])
-    missing = [name for name in needed if not (folder / name).is_file()]
-    if missing:
-        raise PolicyFolderError(f"{folder}: policy folder lacks {', '.join(missing)}: {RELEARN}")
-    if lerobot_files:
-        try:
-            config = json.loads((folder / CONFIG_NAME).read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise PolicyFolderError(f"{folder / CONFIG_NAME}: not JSON ({exc}): {RELEARN}") from None
-        if config.get("type") != POLICY_TYPE:
-            raise PolicyFolderError(f"{folder / CONFIG_NAME}: policy type {config.get('type')!r}, not "
-                                    f"{POLICY_TYPE!r}: this is not a one-shot policy folder")
-        _check_version(folder, config.get("format_version"))
-    try:
-        sequence = json.loads((folder / SKILL_SEQUENCE_FILE).read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise PolicyFolderError(f"{folder / SKILL_SEQUENCE_FILE}: not JSON ({exc}): {RELEARN}") from None
-    if not isinstance(sequence, dict) or sequence.get("format") != SKILL_SEQUENCE_FORMAT:
-        found = sequence.get("format") if isinstance(sequence, dict) else type(sequence).__name__
-        raise PolicyFolderError(f"{folder / SKILL_SEQUENCE_FILE}: format {found!r} is not {SKILL_SEQUENCE_FORMAT!r} "
-                                f"(another version of oneshot-lerobot wrote it): {RELEARN}")
-    if not sequence.get("skills"):
-        raise PolicyFolderError(f"{folder / SKILL_SEQUENCE_FILE}: the skill sequence is empty: {RELEARN}")
-    return sequence
-
-
-def _check_version(folder: Path, version: Any) -> None:
-    if version != FORMAT_VERSION:
-        raise PolicyFolderError(f"{folder / CONFIG_NAME}: format_version {version!r}, this oneshot-lerobot reads "
-                                f"{FORMAT_VERSION}: {RELEARN}, or use the oneshot-lerobot version that wrote it")
-
-
-def _demo_tool_poses(folder: Path | None) -> np.ndarray:
-    if folder is None:
-        return np.zeros((0, POSE_WIDTH), dtype=np.float32)
-    path = folder / TRACKED_POSES_FILE
-    try:
-        with np.load(path) as z:
-            tool = np.asarray(z["tool"], dtype=np.float32)
-    except (OSError, KeyError, ValueError) as exc:
-        raise PolicyFolderError(f"{path}: no readable 'tool' trajectory ({exc}): {RELEARN}") from None
-    if tool.ndim != 2 or tool.shape[1] != POSE_WIDTH:
-        raise PolicyFolderError(f"{path}: 'tool' has shape {tool.shape}, expected (frames, {POSE_WIDTH}): {RELEARN}")
-    return tool
-
-
-def folder_entries(folder: Path) -> list[str]:
-    """The names under `folder` a policy folder carries (skill files, their folders, processor files)."""
-    names = [n for n in (*required_files(), *OPTIONAL_FILES) if (folder / n).is_file()]
-    names += [n for n in SKILL_FOLDERS if (folder / n).is_dir()]
-    names += sorted(p.name for p in folder.iterdir() if p.is_file() and p.name.startswith(PROCESSOR_PREFIXES))
-    return list(dict.fromkeys(names))
 
 
 # ---------------------------------------------------------------------- observations -> runtime inputs
@@ -202,8 +92,8 @@ class OneShotPolicy(PreTrainedPolicy):
         self.skill_sequence: dict | None = None
         if self.policy_folder is not None:
             self.skill_sequence = check_policy_folder(self.policy_folder, lerobot_files=False)
-            _check_version(self.policy_folder, config.format_version)
-        self.register_buffer("demo_tool_poses", torch.from_numpy(_demo_tool_poses(self.policy_folder)))
+            check_format_version(self.policy_folder, config.format_version)
+        self.register_buffer("demo_tool_poses", torch.from_numpy(demo_tool_poses(self.policy_folder)))
         self.runtimes: list = []
         if self.policy_folder is not None:
             self.runtimes.append(self._new_runtime())  # fail now, not at the first step, if the runtime refuses it
@@ -214,7 +104,7 @@ class OneShotPolicy(PreTrainedPolicy):
                         force_download: bool = False, resume_download: bool | None = None,
                         proxies: dict | None = None, token: str | bool | None = None,
                         cache_dir: str | Path | None = None, local_files_only: bool = False,
-                        revision: str | None = None, strict: bool = False, **kwargs: Any) -> "OneShotPolicy":
+                        revision: str | None = None, strict: bool = False, **kwargs: Any) -> OneShotPolicy:
         """Load a policy folder (local, or a hub repo id: the whole repo is downloaded, skill files included)."""
         folder = resolve_policy_folder(pretrained_name_or_path, revision=revision, cache_dir=cache_dir,
                                        force_download=force_download, token=token, local_files_only=local_files_only)
@@ -222,15 +112,15 @@ class OneShotPolicy(PreTrainedPolicy):
         if config is None:
             config = PreTrainedConfig.from_pretrained(folder, **kwargs)
         if not isinstance(config, OneShotConfig):
-            raise PolicyFolderError(f"{folder / CONFIG_NAME}: a {type(config).__name__}, not a OneShotConfig")
-        _check_version(folder, config.format_version)
+            raise PolicyFolderError(f"{folder / CONFIG_FILE}: a {type(config).__name__}, not a OneShotConfig")
+        check_format_version(folder, config.format_version)
         kwargs.pop("cli_overrides", None)
         try:
             return super().from_pretrained(folder, config=config, strict=strict, policy_folder=folder, **kwargs)
         except RuntimeError as exc:  # load_state_dict: the safetensors' demo trajectory has another shape
             if "size mismatch" not in str(exc):
                 raise
-            raise PolicyFolderError(f"{folder / SAFETENSORS_SINGLE_FILE} does not belong to {folder / TRACKED_POSES_FILE} "
+            raise PolicyFolderError(f"{folder / WEIGHTS_FILE} does not belong to {folder / TRACKED_POSES_FILE} "
                                     f"(different demonstration): {RELEARN}") from None
 
     def _save_pretrained(self, save_directory: Path) -> None:
@@ -240,16 +130,8 @@ class OneShotPolicy(PreTrainedPolicy):
                                     "from a config alone): load one with OneShotPolicy.from_pretrained(FOLDER)")
         save_directory = Path(save_directory)
         super()._save_pretrained(save_directory)
-        source = self.policy_folder
-        if source.resolve() != save_directory.resolve():
-            for name in folder_entries(source):
-                src, dst = source / name, save_directory / name
-                if src.is_dir():
-                    shutil.rmtree(dst, ignore_errors=True)
-                    shutil.copytree(src, dst)
-                else:
-                    shutil.copy2(src, dst)
-        if not (save_directory / f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json").is_file():
+        copy_policy_files(self.policy_folder, save_directory)
+        if not has_preprocessor(save_directory):
             from .processor_oneshot import make_oneshot_pre_post_processors
 
             for pipeline in make_oneshot_pre_post_processors(self.config):
@@ -351,5 +233,5 @@ class OneShotPolicy(PreTrainedPolicy):
         return [runtime.report() for runtime in self.runtimes]
 
 
-__all__ = ["OneShotPolicy", "PolicyFolderError", "check_policy_folder", "resolve_policy_folder",
-           "image_to_hwc_uint8", "depth_to_uint16_mm"]
+__all__ = ["OneShotPolicy", "PolicyFolderError", "check_policy_folder", "resolve_policy_folder",  # the last 3:
+           "image_to_hwc_uint8", "depth_to_uint16_mm"]  # policy_folder's, re-exported for existing importers

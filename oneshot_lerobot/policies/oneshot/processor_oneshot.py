@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 import torch
-
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,

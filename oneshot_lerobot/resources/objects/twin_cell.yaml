@@ -1,6 +1,6 @@
 # Object database of the MuJoCo twin's scooping cell, generated from the default TwinConfig by
-# oneshot_lerobot.perception.objects.twin_object_database (a test checks that it still matches): do not edit by hand;
-# regenerate with `python -m oneshot_lerobot.perception twin-objects datasets/objects/twin_cell.yaml`.
+# oneshot_lerobot.twin.object_database (a test checks that it still matches): do not edit by hand;
+# regenerate with `python -m oneshot_lerobot.twin.object_database`.
 # Marker sizes are the printed black squares as the texture draws them (OpenCV's marker image is 69 of 96 texels of the
 # plate), positions the centre of the printed face (the plate's top surface).
 version: 1

@@ -1,0 +1,157 @@
+"""The typed skill spec (the paper's Theta_i): JSON round trip in the skill_sequence.json format, old entries loading
+with default tunables, tunables checked against their bounds, and what the tunables do to a skill's path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from oneshot_lerobot.geometry import (
+    pose_to_xyzw,
+    quat_conj,
+    quat_mul,
+    rotation_angle,
+    rotvec_from_quat,
+    yaw_pitch_quat,
+)
+from oneshot_lerobot.resources import TWIN_OBJECTS
+from oneshot_lerobot.skills.spec import (
+    POUR_PITCH_LIMIT,
+    SCOOP_WAYPOINTS,
+    SKILL_SEQUENCE_FORMAT,
+    SkillSequence,
+    SkillSpec,
+    SkillSpecError,
+)
+
+FPS = 30.0
+FRAMES = 33  # (FRAMES - 1) divisible by SCOOP_WAYPOINTS - 1: every waypoint falls on a frame
+
+
+def _entry(skill: str, frames: int = FRAMES, pitch_end: float = 0.6) -> dict:
+    """A skill_sequence.json entry as `oneshot learn` wrote them before tunables existed."""
+    values = []
+    for k in range(frames):
+        s = k / (frames - 1)
+        q = yaw_pitch_quat(0.0, pitch_end * math.sin(math.pi * s) if skill == "unscoop" else pitch_end * s)
+        values.append(pose_to_xyzw([0.05 * s, 0.0, 0.1 - 0.05 * s], q).round(5).tolist())
+    return {"skill": skill, "transition": False, "reference_object": "source",
+            "goal_state": {"tool_state": "filled", "contact": True, "tool_pose_in_reference": values[-1]},
+            "segment": {"episode_index": 0, "frame_start": 10, "frame_end": 10 + frames, "t_start_s": 0.3333,
+                        "t_end_s": round((10 + frames) / FPS, 4),
+                        "features": {"psi": 1, "phi": 1, "reference": "source", "u_dx": 1, "u_dy": 0}},
+            "relative_trajectory": {"frame": "reference object (container inner-floor centre, z up)",
+                                    "columns": ["x", "y", "z", "qx", "qy", "qz", "qw"], "every_n_frames": 1,
+                                    "values": values}}
+
+
+def _old_sequence() -> dict:
+    return {"format": SKILL_SEQUENCE_FORMAT, "task": "scoop", "fps": FPS, "episode_index": 0,
+            "pose_source": "perception",
+            "skills": [_entry("approach"), _entry("scoop"),
+                       {"skill": "grasp", "transition": True, "reference_object": "target", "goal_state": {}},
+                       _entry("unscoop")]}
+
+
+def test_old_entries_load_with_default_tunables_and_round_trip():
+    old = _old_sequence()
+    seq = SkillSequence.from_json(old)
+    assert seq.names == ["approach", "scoop", "grasp", "unscoop"]
+    scoop, transition, unscoop = seq.skills[1], seq.skills[2], seq.skills[3]
+    assert scoop.tunables == {"orientation_offsets": (0.0,) * SCOOP_WAYPOINTS}
+    assert unscoop.tunables == {"pour_pitch_offset": 0.0}
+    assert seq.skills[0].tunables == {} and not scoop.tuned
+    assert transition.transition and not transition.has_demonstration and transition.segment is None
+    assert scoop.segment.frame_end - scoop.segment.frame_start == len(scoop.relative_trajectory) == FRAMES
+    written = seq.to_json()
+    for before, after in zip(old["skills"], written["skills"]):  # the old keys unchanged, tunables added
+        assert {k: v for k, v in after.items() if k != "tunables"} == before
+    assert "tunables" not in written["skills"][0] and written["skills"][1]["tunables"]["orientation_offsets"] == [0.0] * 5
+    assert SkillSequence.from_json(written) == seq
+    assert SkillSequence.from_json(written).to_json() == written
+
+
+def test_tunables_are_checked_by_name_and_bounds():
+    scoop = SkillSpec.from_json(_entry("scoop"))
+    tuned = scoop.with_tunable("orientation_offsets", [0.1, 0.0, -0.1])
+    assert tuned.tunables["orientation_offsets"] == (0.1, 0.0, -0.1) and tuned.tunable_size("orientation_offsets") == 3
+    assert tuned.tuned and not scoop.tuned  # frozen: tuning made a new spec
+    assert SkillSpec.from_json(tuned.to_json()) == tuned
+    with pytest.raises(SkillSpecError, match="no tunable parameter 'pour_pitch_offset'.*orientation_offsets"):
+        scoop.with_tunable("pour_pitch_offset", 0.1)
+    with pytest.raises(SkillSpecError, match="outside its bounds"):
+        scoop.with_tunable("orientation_offsets", [0.0, 1.0])
+    with pytest.raises(SkillSpecError, match="expected one number"):
+        SkillSpec.from_json({**_entry("unscoop"), "tunables": {"pour_pitch_offset": [0.1]}})
+    with pytest.raises(SkillSpecError, match="'approach' has no tunable parameter 'orientation_offsets'.*none"):
+        SkillSpec.from_json({**_entry("approach"), "tunables": {"orientation_offsets": [0.0]}})
+    with pytest.raises(SkillSpecError, match="skills\\[1\\].*columns"):
+        bad = _old_sequence()
+        bad["skills"][1]["relative_trajectory"]["columns"] = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+        SkillSequence.from_json(bad)
+    with pytest.raises(SkillSpecError, match="format 'oneshot-lerobot skill sequence v0'"):
+        SkillSequence.from_json({**_old_sequence(), "format": "oneshot-lerobot skill sequence v0"})
+
+
+def _context():
+    """A real world model with the containers at the origin (the twin cell's object database, a camera model)."""
+    from oneshot_lerobot.skills.library import SkillContext, SkillGains
+    from oneshot_lerobot.skills.world import PayloadSensor, WorldModel
+
+    camera = {"name": "kinect", "width": 640, "height": 480, "K": [[525.0, 0, 320.0], [0, 525.0, 240.0], [0, 0, 1]],
+              "D": [], "frame_id": "kinect_rgb_optical_frame",
+              "extrinsics": {"parent": "world", "pose_xyz_qxyzw": [0.0, 0.0, 1.2, 1.0, 0.0, 0.0, 0.0]}}
+    still = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]] * 3)
+    world = WorldModel.create(TWIN_OBJECTS, camera, {"source": still, "target": still})
+    return SkillContext(world, PayloadSensor(1 / FPS), SkillGains(), 1 / FPS)
+
+
+def _pitch_between(q_tuned: np.ndarray, q_base: np.ndarray) -> np.ndarray:
+    """The rotation vector, in the base orientation's own frame, that takes it onto the tuned one."""
+    return rotvec_from_quat(quat_mul(quat_conj(q_base), q_tuned))
+
+
+def test_scoop_orientation_offsets_pitch_the_path_at_waypoints():
+    from oneshot_lerobot.skills.library import Scoop
+
+    ctx = _context()
+    spec = SkillSpec.from_json(_entry("scoop"))
+    base_pos, base_quat = Scoop(spec, FPS).world_path(ctx)
+    offsets = (0.2, 0.0, -0.1, 0.05, 0.3)
+    pos, quat = Scoop(spec.with_tunable("orientation_offsets", offsets), FPS).world_path(ctx)
+    assert np.array_equal(pos, base_pos)  # only the orientation is tuned
+    waypoints = np.linspace(0, FRAMES - 1, len(offsets)).astype(int)
+    for k, i in enumerate(waypoints):
+        assert _pitch_between(quat[i], base_quat[i]) == pytest.approx([0.0, offsets[k], 0.0], abs=1e-9)
+    middle = (waypoints[0] + waypoints[1]) // 2  # linear in between: half way from 0.2 to 0.0 at the index's share
+    share = middle / waypoints[1]
+    assert _pitch_between(quat[middle], base_quat[middle])[1] == pytest.approx(0.2 * (1 - share), abs=1e-9)
+    again_pos, again_quat = Scoop(spec.with_tunable("orientation_offsets", (0.0,) * 5), FPS).world_path(ctx)
+    assert np.array_equal(again_quat, base_quat) and np.array_equal(again_pos, base_pos)  # zeros: the path as before
+
+
+def test_unscoop_pour_pitch_offset_is_full_at_the_peak_and_zero_at_the_ends():
+    from oneshot_lerobot.skills.library import Unscoop
+
+    ctx = _context()
+    spec = SkillSpec.from_json(_entry("unscoop"))
+    _, base = Unscoop(spec, FPS).world_path(ctx)
+    _, tuned = Unscoop(spec.with_tunable("pour_pitch_offset", -POUR_PITCH_LIMIT / 2), FPS).world_path(ctx)
+    peak = int(np.argmax([rotation_angle(q, base[0]) for q in base]))
+    assert _pitch_between(tuned[peak], base[peak]) == pytest.approx([0.0, -POUR_PITCH_LIMIT / 2, 0.0], abs=1e-9)
+    assert rotation_angle(tuned[0], base[0]) == pytest.approx(0.0, abs=1e-7)
+    assert rotation_angle(tuned[-1], base[-1]) < 0.02  # the demonstrated return (tilt ~0 there)
+
+
+def test_skills_take_specs_not_dicts():
+    from oneshot_lerobot.skills.library import Approach, Transition, make_skill
+
+    with pytest.raises(TypeError, match="SkillSpec"):
+        Approach(_entry("approach"), FPS)
+    seq = SkillSequence.from_json(_old_sequence())
+    skills = [make_skill(s, FPS) for s in seq.skills]
+    assert [type(s).__name__ for s in skills] == ["Approach", "Scoop", "Transition", "Unscoop"]
+    assert isinstance(skills[2], Transition) and skills[2].name == "grasp"
+    assert np.array_equal(skills[1].relative, seq.skills[1].relative_trajectory)
