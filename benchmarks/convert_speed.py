@@ -4,9 +4,11 @@ The bag: RGB 640x480 rgb8 and depth 16UC1 at 30 Hz (frames rendered by the twin,
 60 s), wrench at 500 Hz, joint states at 100 Hz, /tf at 30 Hz. The limit is what no converter can avoid: reading
 every message of the bag raw with rosbags, plus encoding the same RGB frames with the same codec and settings
 through PyAV (LeRobot's streaming encoder: libsvtav1, yuv420p, g=2, crf=30). Goal: conversion <= 1.3x the limit
-with one worker; near-linear speed-up with 2 workers on 2 bags.
+with one worker; near-linear speed-up with 2 workers on 2 bags, on either backend of the one runner (`process`:
+worker processes that write their bag's dataset in place; `ray`: a local Ray instance of 2 CPUs whose workers
+return each bag's dataset to the driver as bytes, as they would from another node).
 
-Run:  .venv/bin/python benchmarks/convert_speed.py [--seconds 60] [--format ros1]
+Run:  .venv/bin/python benchmarks/convert_speed.py [--seconds 60] [--format ros1] [--skip-ray]
 """
 
 from __future__ import annotations
@@ -130,14 +132,15 @@ def limit_seconds(bag: Path, rgb, frames: int) -> tuple[float, float]:
     return read_s, encode_s
 
 
-def convert_seconds(bags: list[Path], out: Path, workers: int) -> tuple[float, int]:
+def convert_seconds(bags: list[Path], out: Path, workers: int, backend: str = "process") -> tuple[float, int]:
     from oneshot_lerobot.bags.convert import convert_bags
     from oneshot_lerobot.bags.recipe import load_recipe
+    from oneshot_lerobot.parallel import RunnerConfig
     from oneshot_lerobot.resources import TWIN_RECIPE
 
     recipe = load_recipe(TWIN_RECIPE)
     t0 = time.perf_counter()
-    summary = convert_bags(bags, recipe, out, workers=workers, overwrite=True, quiet=True)
+    summary = convert_bags(bags, recipe, out, runner=RunnerConfig(backend, workers), overwrite=True, quiet=True)
     return time.perf_counter() - t0, summary.frames
 
 
@@ -146,6 +149,7 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--format", choices=("ros1", "mcap", "sqlite3"), default="ros1")
     p.add_argument("--skip-parallel", action="store_true")
+    p.add_argument("--skip-ray", action="store_true", help="no Ray row (Ray's start takes a few seconds)")
     args = p.parse_args()
     rgb, depth = twin_frames()
     work = Path(tempfile.mkdtemp(prefix="convert_speed_"))
@@ -172,6 +176,10 @@ def main() -> None:
             two_s, n2 = convert_seconds(bags, work / "ds2b", 2)
             print(f"{'2 bags, 1 worker':34s} {one_s:8.1f} {n2 / one_s:9.1f}")
             print(f"{'2 bags, 2 workers':34s} {two_s:8.1f} {n2 / two_s:9.1f}   speed-up {one_s / two_s:.2f}x (ideal 2.00x)")
+            if not args.skip_ray:  # Ray's start-up and shutdown are inside the time, as a user sees them
+                ray_s, _ = convert_seconds(bags, work / "ds2c", 2, "ray")
+                print(f"{'2 bags, Ray with 2 CPUs':34s} {ray_s:8.1f} {n2 / ray_s:9.1f}   speed-up "
+                      f"{one_s / ray_s:.2f}x (ideal 2.00x)")
         print("peer converters (sige0002/rosbag2lerobot, rosbag2_py-based): not measured in this run")
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -1,130 +1,43 @@
 """rosbag(s) -> one LeRobot v3.0 dataset: orchestration, provenance, atomic output.
 
-Each bag is converted in a single pass by `episode_writer.BagToDataset` (in its own process when there are
-several, into a temporary single-bag dataset), and the parts are merged with LeRobot's `aggregate_datasets`.
-Everything is written into a hidden temporary folder beside `--out` (`outputs.atomic_output`) and renamed into
-place at the very end, so a failure or Ctrl-C leaves nothing half-written where the dataset should be. Bags are
-checked up front (they open, have the required topics and known types, their streams' clocks agree) before any
-heavy work starts.
+Bags are jobs of the one runner (`parallel.run_jobs`: this process, worker processes, or Ray). First every bag is
+checked (it opens, has the required topics and known types, its streams' clocks agree; `checks.py`), all before any
+heavy work starts; then each is converted in a single pass by `episode_writer.BagToDataset` into a one-bag dataset
+(`jobs.py`), and the parts are merged with LeRobot's `aggregate_datasets`. Everything is written into a hidden
+temporary folder beside `--out` (`outputs.atomic_output`) and renamed into place at the very end, so a failure or
+Ctrl-C leaves nothing half-written where the dataset should be.
+
+Many bags (`batch.py`): `skip_failed` converts what converts and reports the rest; `resume` (`resume.py`) appends
+the bags a dataset does not hold yet; `dry_run_bags` makes the checks and the alignment pass, writing nothing.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from .._util import NullProgress, json_default
 from ..constants import CONVERSION_FILE, RECIPE_COPY_FILE
+from ..errors import UsageError
 from ..outputs import atomic_output, refuse_existing
-from .clocks import PROBE_MESSAGES, BagClock, StreamClock, common_clock, header_offsets_s
+from ..parallel import JobFailed, RunnerConfig, run_jobs
+from .batch import ALREADY_PRESENT, CHECKED, CONVERTED, FAILED, SKIPPED, BagStatus, BatchFailed
+from .checks import BagCheck, bag_size, probe_clocks, require_some_stream, sha256_of, with_vocabularies
+from .clocks import BagClock
 from .episode_writer import ConversionError
+from .jobs import BagJob, BagResult, CheckJob, check_bag_job, convert_bag_job, describe_job, worker_init
 from .provenance import ConversionSummary, card_lines, skew_stats
-from .recipe import Recipe, StreamSpec
+from .recipe import Recipe
+from .resume import ExistingDataset, load_existing, save_stats_state
 
-__all__ = ["ConversionError", "ConversionSummary", "convert_bags", "sha256_of", "write_bag_dataset"]
+__all__ = ["ConversionError", "ConversionSummary", "DryRun", "convert_bags", "dry_run_bags", "probe_clocks",
+           "sha256_of", "write_bag_dataset"]
 
-HASH_CHUNK = 8 * 1024 * 1024  # bytes read at a time while hashing a bag
 DEFAULT_VCODEC = "libsvtav1"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-STATIC_TF_SUFFIX = "tf_static"
-
-
-def sha256_of(path: Path) -> str:
-    """Content hash of a bag file, or of a bag folder's files in name order."""
-    h = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for f in files:
-        if path.is_dir():
-            h.update(f.relative_to(path).as_posix().encode())
-        with f.open("rb") as fh:
-            while chunk := fh.read(HASH_CHUNK):
-                h.update(chunk)
-    return h.hexdigest()
-
-
-# ------------------------------------------------------------------------------------------------ checks up front
-def _resolve_topics(recipe: Recipe, topics_in_bag: dict[str, str], path: Path) -> None:
-    """Refuse a bag that lacks a required topic (listing what it has) or carries a topic with another type."""
-    wanted: list[tuple[str, bool, str | None]] = []
-    for s in recipe.streams:
-        wanted.append((s.topic, s.required, s.type))
-    for cam in recipe.cameras:
-        for img in (cam.rgb, cam.depth):
-            if img is not None:
-                wanted.append((img.topic, cam.required, None))
-        if cam.info:
-            wanted.append((cam.info, False, "sensor_msgs/msg/CameraInfo"))
-    missing = sorted({t for t, req, _ in wanted if req and t not in topics_in_bag})
-    if missing:
-        have = ", ".join(f"{t} ({m})" for t, m in sorted(topics_in_bag.items()))
-        raise ConversionError(f"{path}: required topic {missing[0]} is not in the bag; it has: {have}")
-    for topic, _, msgtype in wanted:
-        if msgtype and topic in topics_in_bag and _norm_type(topics_in_bag[topic]) != _norm_type(msgtype):
-            raise ConversionError(
-                f"{path}: topic {topic} carries {topics_in_bag[topic]}, the recipe expects {msgtype}"
-            )
-
-
-def _norm_type(t: str) -> str:
-    parts = t.split("/")
-    return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else t
-
-
-def _require_some_stream(recipe: Recipe) -> None:
-    """Frames exist only where every required stream has data: a recipe with none required defines no frame."""
-    if any(s.required for s in recipe.streams) or any(c.required for c in recipe.cameras):
-        return
-    keys = [s.key for s in recipe.streams] + [f"camera {c.name}" for c in recipe.cameras]
-    raise ConversionError(
-        f"{recipe.source}: the recipe marks no stream or camera required, so no frame is defined "
-        f"(frames run where the required streams have data): set `required: true` on one of "
-        f"{', '.join(keys)}"
-    )
-
-
-def _recipe_stamps(recipe: Recipe) -> list[tuple[str, str, str]]:
-    """(key, topic, stamp) of every stream the recipe aligns (cameras' images included)."""
-    out = [(s.key, s.topic, s.stamp) for s in recipe.streams]
-    for cam in recipe.cameras:
-        for kind, img in (("images", cam.rgb), ("depth", cam.depth)):
-            if img is not None:
-                out.append((f"observation.{kind}.{cam.name}", img.topic, img.stamp))
-    return out
-
-
-def probe_clocks(reader: Any, recipe: Recipe, bag: Path) -> BagClock:
-    """The clock the recipe's streams share in `bag`, from the stamps of each topic's first PROBE_MESSAGES
-    messages (header stamps; a TF message's transform stamps). Refuses (ConversionError, one line naming the
-    streams and the fix) streams whose clocks disagree by more than `clocks.CLOCK_AGREEMENT_S`. Static TF is
-    valid at every time and has no clock."""
-    from .decoders import header_stamp_ns
-    from .reader import deserialize
-    from .tf import transform_stamps_ns
-
-    conns = {c.topic: c for c in reader.connections if getattr(c, "msgcount", 1) > 0}
-    offsets: dict[str, float | None] = {}
-    clocks: list[StreamClock] = []
-    for key, topic, stamp in _recipe_stamps(recipe):
-        conn = conns.get(topic)
-        if conn is None or topic.endswith(STATIC_TF_SUFFIX):
-            continue
-        if topic not in offsets:
-            pairs: list[tuple[int, int | None]] = []
-            for c, log_ns, raw in reader.messages(connections=[conn]):
-                msg = deserialize(reader, c, raw)
-                stamps = transform_stamps_ns(msg) if c.msgtype == TF_TYPE else [header_stamp_ns(msg)]
-                pairs.append((log_ns, max((s for s in stamps if s), default=None)))
-                if len(pairs) >= PROBE_MESSAGES:
-                    break
-            offsets[topic] = header_offsets_s(pairs)
-        clocks.append(StreamClock(key, topic, stamp, offsets[topic]))
-    clock, refusal = common_clock(bag, clocks)
-    if refusal:
-        raise ConversionError(refusal)
-    return clock
+PARTS_DIR = "parts"  # inside the staging folder: the one-bag datasets, removed with it
 
 
 # ------------------------------------------------------------------------------------------------ one bag
@@ -138,8 +51,10 @@ def write_bag_dataset(
     progress_position: int | None = 0,
     quiet: bool = False,
     clock: BagClock | None = None,
+    sha256: str | None = None,
 ) -> dict[str, Any]:
-    """Convert one bag into a fresh LeRobot dataset at `root` (which must not exist). Returns its provenance."""
+    """Convert one bag into a fresh LeRobot dataset at `root` (which must not exist). Returns its provenance
+    (`sha256`: the bag's hash when known already; otherwise it is hashed while it converts)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from ..dataset_io.writing import write_image_stats
@@ -147,17 +62,15 @@ def write_bag_dataset(
     from .episode_writer import BagToDataset
 
     t0 = time.perf_counter()
-    hasher = ThreadPoolExecutor(
-        max_workers=1
-    )  # hashing the bag overlaps the conversion (hashlib frees the GIL)
-    digest = hasher.submit(sha256_of, bag)
+    hasher = ThreadPoolExecutor(max_workers=1)  # hashing the bag overlaps the conversion (hashlib frees the GIL)
+    digest = hasher.submit(sha256_of, bag) if sha256 is None else None
     bar = _bar(bag.name, progress_position, quiet)
     try:
         writer = BagToDataset(bag, recipe, root, repo_id, vcodec=vcodec, progress=bar, clock=clock)
         writer.run()
         write_depth_stats(root, writer.histograms)
         write_image_stats(root, writer.image_stats)
-        sha = digest.result()
+        sha = digest.result() if digest is not None else sha256
     finally:
         bar.close()
         hasher.shutdown(wait=True)
@@ -167,11 +80,7 @@ def write_bag_dataset(
         "bag": bag.name,
         "path": str(bag.resolve()),
         "sha256": sha,
-        "size_bytes": (
-            sum(p.stat().st_size for p in bag.rglob("*") if p.is_file())
-            if bag.is_dir()
-            else bag.stat().st_size
-        ),
+        "size_bytes": bag_size(bag),
         "topics": writer.topics_in_bag,
         "clock": writer.clock.to_dict(),
         "episodes": writer.episodes,
@@ -203,141 +112,176 @@ def _bar(name: str, position: int | None, quiet: bool):
     )
 
 
-# ------------------------------------------------------------------------------------------------ many bags
-def _category_vocabularies(bags: list[Path], recipe: Recipe) -> Recipe:
-    """Fix the vocabulary of category streams that do not list one, across all bags, so that an index means the
-    same string in every episode of the dataset (strings are tiny: this pass reads only those topics)."""
-    from .decoders import decode_string
-    from .reader import deserialize, opened_bag
-
-    open_specs = [s for s in recipe.streams if s.dtype == "category" and not s.categories]
-    if not open_specs:
-        return recipe
-    vocab: dict[str, list[str]] = {s.key: [] for s in open_specs}
-    for bag in bags:
-        with opened_bag(bag, recipe.msg_definitions) as reader:
-            topics = {s.topic for s in open_specs}
-            conns = [c for c in reader.connections if c.topic in topics]
-            for conn, _, raw in reader.messages(connections=conns):
-                msg = deserialize(reader, conn, raw)
-                for s in open_specs:
-                    if s.topic == conn.topic:
-                        text = decode_string(msg, s.field or "data")
-                        if text not in vocab[s.key]:
-                            vocab[s.key].append(text)
-    streams = tuple(
-        StreamSpec(**{**s.__dict__, "categories": tuple(vocab[s.key])}) if s.key in vocab else s
-        for s in recipe.streams
-    )
-    return Recipe(**{**recipe.__dict__, "streams": streams})
-
-
-def _worker(args: tuple) -> dict[str, Any]:
-    bag, recipe, root, repo_id, vcodec, position, quiet, clock = args
-    import os
-
-    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its whole configuration at "info"; errors only
-    import datasets
-
-    datasets.disable_progress_bars()
-    return write_bag_dataset(
-        Path(bag),
-        recipe,
-        Path(root),
-        repo_id,
-        vcodec=vcodec,
-        progress_position=position,
-        quiet=quiet,
-        clock=clock,
-    )
-
-
 def default_repo_id(out: Path) -> str:
     return f"local/{out.name}"
 
 
+# ------------------------------------------------------------------------------------------------ checks
+def _check_all(bags: list[Path], recipe: Recipe, runner: RunnerConfig, *, keep_going: bool, hash_bags: bool,
+               quiet: bool, dry_run: bool = False, vcodec: str = DEFAULT_VCODEC) -> list[BagCheck]:
+    """Every bag checked (and, for a dry run, aligned) on the runner; without `keep_going` the first bad bag stops
+    the run (BatchFailed naming it, the other bags `skipped`)."""
+    jobs = [CheckJob(str(b), recipe, hash_bag=hash_bags, keep_going=keep_going, dry_run=dry_run, vcodec=vcodec)
+            for b in bags]
+    try:
+        return run_jobs(check_bag_job, jobs, runner, describe=describe_job,
+                        progress=not quiet and len(jobs) > 1, desc="dry run" if dry_run else "check bags",
+                        unit="bag")
+    except JobFailed as exc:
+        raise _stopped(exc, jobs, [BagStatus(str(b), SKIPPED) for b in bags]) from None
+
+
+def _stopped(exc: JobFailed, jobs: Sequence[CheckJob | BagJob], statuses: list[BagStatus]) -> BatchFailed:
+    """The run stopped at `exc`: that job's bag failed; the bags not done yet stay `skipped`."""
+    failed = next((job.bag for job in jobs if describe_job(job) == exc.description), None)
+    for status in statuses:
+        if status.bag == failed and status.status == SKIPPED:
+            status.status, status.reason = FAILED, exc.cause
+            break
+    return BatchFailed(str(exc), statuses)
+
+
+# ------------------------------------------------------------------------------------------------ dry run
+class DryRun:
+    """What `dry_run_bags` found: per bag its status and alignment report (None where it failed)."""
+
+    def __init__(self, statuses: list[BagStatus], alignments: list[dict | None], seconds: float) -> None:
+        self.statuses, self.alignments, self.seconds = statuses, alignments, seconds
+
+    @property
+    def failed(self) -> list[BagStatus]:
+        return [s for s in self.statuses if s.status == FAILED]
+
+
+def dry_run_bags(bags: Sequence[Path], recipe: Recipe, *, runner: RunnerConfig | None = None,
+                 vcodec: str = DEFAULT_VCODEC, quiet: bool = False) -> DryRun:
+    """Check the recipe against every bag and make the conversion's alignment pass, writing nothing; a bag that
+    fails is reported, not raised."""
+    t0 = time.perf_counter()
+    if not bags:
+        raise ConversionError("no bag given")
+    require_some_stream(recipe)
+    bags = [Path(b) for b in bags]
+    checks = _check_all(bags, recipe, runner or RunnerConfig(), keep_going=True, hash_bags=False, quiet=quiet,
+                        dry_run=True, vcodec=vcodec)
+    statuses = []
+    for bag, c in zip(bags, checks):
+        if c.ok:
+            eps = c.alignment["episodes"]
+            statuses.append(BagStatus(str(bag), CHECKED, episodes=len(eps), frames=sum(e["frames"] for e in eps),
+                                      sha256=c.sha256))
+        else:
+            statuses.append(BagStatus(str(bag), FAILED, reason=c.reason))
+    return DryRun(statuses, [c.alignment for c in checks], time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------------------------ many bags
 def convert_bags(
-    bags: list[Path],
+    bags: Sequence[Path],
     recipe: Recipe,
     out: Path,
     *,
     repo_id: str | None = None,
     workers: int = 1,
+    runner: RunnerConfig | None = None,
     overwrite: bool = False,
     vcodec: str = DEFAULT_VCODEC,
     quiet: bool = False,
+    skip_failed: bool = False,
+    resume: bool = False,
 ) -> ConversionSummary:
-    """Convert `bags` (one episode each, or per the recipe's split) into one LeRobot dataset at `out`."""
+    """Convert `bags` (one episode each, or per the recipe's split) into one LeRobot dataset at `out`.
+
+    `runner` says where bags convert (default: `workers` local processes). `skip_failed`: a bag that does not
+    convert is listed in the summary's statuses, the others still make the dataset. `resume`: bags whose sha256 the
+    dataset at `out` holds already are not converted again, the others are appended. Raises BatchFailed (naming the
+    bag, every bag's status attached) when a bag stops the run or no bag converts; nothing is then written."""
     from .. import __version__
     from ..dataset_io.writing import ImageStats, merge_datasets, write_dataset_card, write_image_stats
     from .depth import DepthHistogram, write_depth_stats
-    from .reader import check_types, opened_bag
 
     t0 = time.perf_counter()
     out = Path(out)
-    repo_id = repo_id or default_repo_id(out)
-    refuse_existing(out, overwrite=overwrite, what="dataset")
+    runner = runner or RunnerConfig("process", workers)
+    if resume and overwrite:
+        raise UsageError("--resume and --overwrite: choose one (--resume appends to the dataset at --out, "
+                         "--overwrite replaces it)")
     if not bags:
         raise ConversionError("no bag given")
-    _require_some_stream(recipe)
+    require_some_stream(recipe)
     bags = [Path(b) for b in bags]
-    clocks: list[BagClock] = []
-    for bag in bags:  # fail fast: every bag opens, has the required topics, known types and one clock
-        with opened_bag(bag, recipe.msg_definitions) as reader:
-            topics = {c.topic: c.msgtype for c in reader.connections}
-            _resolve_topics(recipe, topics, bag)
-            check_types(reader, recipe.topics() & set(topics))
-            clocks.append(probe_clocks(reader, recipe, bag))
-    recipe = _category_vocabularies(bags, recipe)
-    with atomic_output(out, overwrite=overwrite, what="dataset") as final:
-        parts_dir = final.parent / "parts"  # inside the staging folder: removed with it
-        parts_dir.mkdir()
-        parts = [parts_dir / f"bag_{i:04d}" for i in range(len(bags))]
-        jobs = [
-            (str(b), recipe, str(p), repo_id, vcodec, i, quiet, c)
-            for i, (b, p, c) in enumerate(zip(bags, parts, clocks))
-        ]
-        if workers > 1 and len(bags) > 1:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+    existing = load_existing(out, recipe) if resume and out.exists() else None
+    if existing is None:
+        refuse_existing(out, overwrite=overwrite, what="dataset")
+    repo_id = repo_id or default_repo_id(out)
 
-            with ProcessPoolExecutor(
-                max_workers=min(workers, len(bags)), mp_context=mp.get_context("spawn")
-            ) as pool:
-                provenances = list(pool.map(_worker, jobs))
+    checks = _check_all(bags, recipe, runner, keep_going=skip_failed, hash_bags=existing is not None, quiet=quiet)
+    statuses: list[BagStatus] = []
+    todo: list[int] = []
+    for i, (bag, c) in enumerate(zip(bags, checks)):
+        if not c.ok:
+            statuses.append(BagStatus(str(bag), FAILED, reason=c.reason))
+        elif existing is not None and c.sha256 in existing.shas:
+            statuses.append(BagStatus(str(bag), ALREADY_PRESENT, sha256=c.sha256, **_held_by(existing, c.sha256)))
         else:
-            provenances = [_worker(j) for j in jobs]
-        if len(parts) == 1:
-            parts[0].rename(final)
+            statuses.append(BagStatus(str(bag), SKIPPED))  # until it converts
+            todo.append(i)
+    if existing is not None and not todo:
+        return _summary_of(existing, repo_id, statuses, time.perf_counter() - t0)  # nothing new: nothing written
+    if not todo:
+        raise BatchFailed(f"no bag converted: {_reasons(statuses)}", statuses)
+    recipe = with_vocabularies(recipe, ([existing.vocabularies] if existing else [])
+                               + [checks[i].categories for i in todo])
+    one_here = len(todo) == 1 and runner.backend == "process"  # converts in this process: its frame bar shows
+
+    with atomic_output(out, overwrite=overwrite or existing is not None, what="dataset") as final:
+        parts_dir = final.parent / PARTS_DIR
+        parts_dir.mkdir()
+        parts = {i: parts_dir / f"bag_{i:04d}" for i in todo}
+        local = runner.backend == "process"  # workers share this machine's disk: they write their part in place
+        jobs = [BagJob(str(bags[i]), recipe, repo_id, vcodec, i, clock=checks[i].clock,
+                       quiet=quiet or not one_here, sha256=checks[i].sha256,
+                       dest=str(parts[i]) if local else None, keep_going=skip_failed) for i in todo]
+
+        exact = existing is None or existing.depth is not None  # the histograms of every bag are at hand
+        depth: dict[str, DepthHistogram] = dict(existing.depth) if existing is not None and exact else {}
+        images: dict[str, ImageStats] = dict(existing.images) if existing is not None and exact else {}
+
+        def arrived(_: int, result: BagResult) -> None:  # as each bag arrives: its files to disk, not memory
+            result.unpack(parts[result.index])
+            status = statuses[result.index]
+            if result.ok:
+                for key, hist in result.provenance.pop("_depth_histograms").items():
+                    depth.setdefault(key, DepthHistogram()).merge(hist)
+                for key, stats in result.provenance.pop("_image_stats").items():
+                    images.setdefault(key, ImageStats()).merge(stats)
+                eps = result.provenance["episodes"]
+                status.status, status.sha256 = CONVERTED, result.provenance["sha256"]
+                status.episodes, status.frames = len(eps), sum(e["frames"] for e in eps)
+            else:
+                status.status, status.reason = FAILED, result.reason
+
+        try:
+            results = run_jobs(convert_bag_job, jobs, runner, describe=describe_job, init=worker_init,
+                               progress=not quiet and not one_here, desc="convert bags", unit="bag",
+                               postfix=_failed_postfix if skip_failed else None, on_result=arrived)
+        except JobFailed as exc:
+            raise _stopped(exc, jobs, statuses) from None
+        good = [r for r in results if r.ok]
+        if not good:
+            raise BatchFailed(f"no bag converted: {_reasons(statuses)}", statuses)
+        provenances = [r.provenance for r in good]
+        inputs = ([existing.root] if existing else []) + [parts[r.index] for r in good]
+        if len(inputs) == 1:
+            inputs[0].rename(final)
         else:
-            merge_datasets(parts, final, repo_id, progress=not quiet)
-        depth: dict[str, DepthHistogram] = {}
-        images: dict[str, ImageStats] = {}
-        for prov in provenances:
-            for key, hist in prov.pop("_depth_histograms").items():
-                depth.setdefault(key, DepthHistogram()).merge(hist)
-            for key, stats in prov.pop("_image_stats").items():
-                images.setdefault(key, ImageStats()).merge(stats)
-        if len(parts) > 1:  # LeRobot's merge averages quantiles; the merged histograms are exact
+            merge_datasets(inputs, final, repo_id, progress=not quiet)
+        if len(inputs) > 1 and exact:  # LeRobot's merge averages quantiles; the merged histograms are exact
             write_depth_stats(final, depth)
             write_image_stats(final, images)
-        provenance = {
-            "tool": f"oneshot-lerobot {__version__}",
-            "created_unix": round(time.time(), 3),
-            "fps": recipe.fps,
-            "task": recipe.task,
-            "recipe": recipe.to_dict(),
-            "recipe_source": recipe.source,
-            "bags": [],
-        }
-        episode_index = 0
-        for prov in provenances:
-            for ep in prov["episodes"]:
-                ep["episode_index"] = episode_index
-                episode_index += 1
-            provenance["bags"].append(prov)
-        provenance["cameras"] = {k: v for prov in provenances for k, v in prov["cameras"].items()}
-        provenance["categories"] = {k: v for prov in provenances for k, v in prov["categories"].items()}
+        if exact:
+            save_stats_state(final, depth, images)
+        provenance = _provenance(recipe, existing, provenances, __version__)
         (final / CONVERSION_FILE).write_text(json.dumps(provenance, indent=1, default=json_default))
         (final / RECIPE_COPY_FILE).write_text(recipe.to_yaml())
         write_dataset_card(
@@ -356,4 +300,54 @@ def convert_bags(
         features=info["features"],
         provenance=provenance,
         seconds=time.perf_counter() - t0,
+        statuses=statuses,
     )
+
+
+def _failed_postfix(done: list[BagResult]) -> str:
+    return f"failed {sum(not r.ok for r in done)}"
+
+
+def _reasons(statuses: list[BagStatus]) -> str:
+    return "; ".join(f"{s.bag}: {s.reason}" for s in statuses if s.status == FAILED)
+
+
+def _held_by(existing: ExistingDataset, sha: str) -> dict[str, int]:
+    bag = next(b for b in existing.provenance["bags"] if b["sha256"] == sha)
+    return {"episodes": len(bag["episodes"]), "frames": sum(e["frames"] for e in bag["episodes"])}
+
+
+def _provenance(recipe: Recipe, existing: ExistingDataset | None, new: list[dict[str, Any]],
+                version: str) -> dict[str, Any]:
+    """meta/conversion.json: the recipe, and per bag (the dataset's earlier ones first) its hash, topics, clock,
+    skews and episodes, numbered as the merged dataset numbers them."""
+    now = round(time.time(), 3)
+    provenance: dict[str, Any] = {
+        "tool": f"oneshot-lerobot {version}",
+        "created_unix": existing.provenance.get("created_unix", now) if existing else now,
+        "fps": recipe.fps,
+        "task": recipe.task,
+        "recipe": recipe.to_dict(),
+        "recipe_source": recipe.source,
+        "bags": list(existing.provenance["bags"]) if existing else [],
+    }
+    if existing is not None:
+        provenance["updated_unix"] = now
+    episode_index = sum(len(b["episodes"]) for b in provenance["bags"])
+    for prov in new:
+        for ep in prov["episodes"]:
+            ep["episode_index"] = episode_index
+            episode_index += 1
+        provenance["bags"].append(prov)
+    bags = provenance["bags"]
+    provenance["cameras"] = {k: v for prov in bags for k, v in prov["cameras"].items()}
+    provenance["categories"] = {k: v for prov in bags for k, v in prov["categories"].items()}
+    return provenance
+
+
+def _summary_of(existing: ExistingDataset, repo_id: str, statuses: list[BagStatus],
+                seconds: float) -> ConversionSummary:
+    info = existing.info
+    return ConversionSummary(out=existing.root, repo_id=repo_id, episodes=info["total_episodes"],
+                             frames=info["total_frames"], features=info["features"],
+                             provenance=existing.provenance, seconds=seconds, statuses=statuses)

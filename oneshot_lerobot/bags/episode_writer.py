@@ -8,6 +8,9 @@ A frame at time t is written as soon as its values are final: every stream prese
 stamped after t (so the zero-order hold at t can no longer change) or has ended. Frames start where every required
 stream has a sample and stop at the end of the earliest-ending required stream (or at the episode window). Images
 are kept raw until a frame takes them and decoded once; memory holds only the lag between streams.
+
+A dry run (`dry_run=True`, `convert --dry-run`) makes the same pass and the same alignment decisions without
+decoding images or writing anything: its `episodes` are the report the conversion would write.
 """
 
 from __future__ import annotations
@@ -86,8 +89,10 @@ class BagToDataset:
     """Streams one bag into a LeRobot dataset created on the first frame (when every stream's layout is known)."""
 
     def __init__(self, bag: Path, recipe: Recipe, root: Path, repo_id: str, *, vcodec: str, progress=None,
-                 clock: BagClock | None = None) -> None:
+                 clock: BagClock | None = None, dry_run: bool = False) -> None:
         self.bag, self.recipe, self.root, self.repo_id, self.vcodec = bag, recipe, root, repo_id, vcodec
+        self.dry_run = dry_run
+        self.duration_ns = 0  # the bag's last minus first log time
         self.progress = progress
         self.clock = clock  # None: probed when the bag opens
         self.image_stats: dict[str, ImageStats] = {}
@@ -132,7 +137,7 @@ class BagToDataset:
             self.topics_in_bag = {c.topic: c.msgtype for c in reader.connections}
             present = {c.topic for c in reader.connections if getattr(c, "msgcount", 1) > 0}
             if self.clock is None:
-                from .convert import probe_clocks
+                from .checks import probe_clocks
 
                 self.clock = probe_clocks(reader, recipe, self.bag)
             self._build_series(present)
@@ -145,7 +150,8 @@ class BagToDataset:
             check_types(reader, wanted)
             self._bag_start = int(reader.start_time) - self.clock.offset_ns
             self._init_windows()
-            self._set_progress_total(int(reader.duration))
+            self.duration_ns = int(reader.duration)
+            self._set_progress_total(self.duration_ns)
             by_topic: dict[str, list[_Series]] = {}
             for s in self.series:
                 by_topic.setdefault(s.topic, []).append(s)
@@ -347,6 +353,9 @@ class BagToDataset:
             while s.ptr + 1 < n and s.stamps[s.ptr + 1] <= t:
                 s.ptr += 1
             self._episode_index[s.key].append(s.ptr)
+        if self.dry_run:
+            self._skip_frame(t)
+            return
         if self.ds is None:
             self._create_dataset()
         from .depth import depth_frame_value
@@ -381,12 +390,37 @@ class BagToDataset:
         if self.progress is not None:
             self.progress.update(1)
 
+    def _skip_frame(self, t: int) -> None:
+        """A dry run's frame: checked like a written one, then the images no later frame can take are let go."""
+        if not self._episode_frames and not self.episodes:
+            self._check_video_sizes()
+        for s in self.series:
+            if s.kind is not None:
+                if s.ptr < 0:
+                    raise ConversionError(f"{s.topic}: no image at or before {t} ns")
+                for i in [i for i in s.pending_raw if i < s.ptr]:
+                    del s.pending_raw[i]
+                for i in [i for i in s.decoded if i < s.ptr]:
+                    del s.decoded[i]
+        self._episode_frames.append(t)
+        if self.progress is not None:
+            self.progress.update(1)
+
+    def _check_video_sizes(self) -> None:
+        for s in self.series:
+            if (s.kind == "rgb" and s.shape is not None and self.vcodec == "libsvtav1"
+                    and min(s.shape[:2]) < SVTAV1_MIN_SIDE):
+                h, w = s.shape[:2]
+                raise ConversionError(f"{s.topic}: images are {w}x{h}; the AV1 encoder (libsvtav1) needs at least "
+                                      f"{SVTAV1_MIN_SIDE} px a side: pass --vcodec h264")
+
     def _finish_episode(self) -> None:
         frames = np.asarray(self._episode_frames, dtype=np.int64)
         if frames.size < 2:
             raise ConversionError(f"{self.bag}: an episode has {frames.size} frame(s): the required streams overlap "
                                   "too little (check the topics' stamps and the recipe's max_age)")
-        self.ds.save_episode()
+        if not self.dry_run:
+            self.ds.save_episode()
         streams = {}
         for s in self.series:
             timing = StreamTiming(s.key, np.asarray(s.stamps, dtype=np.int64), s.max_age, s.required)
@@ -406,12 +440,10 @@ class BagToDataset:
 
         from .depth import DepthHistogram, depth_feature
 
+        self._check_video_sizes()
         for s in self.series:
             if s.kind == "rgb":
                 h, w, c = s.shape
-                if self.vcodec == "libsvtav1" and min(h, w) < SVTAV1_MIN_SIDE:
-                    raise ConversionError(f"{s.topic}: images are {w}x{h}; the AV1 encoder (libsvtav1) needs at least "
-                                          f"{SVTAV1_MIN_SIDE} px a side: pass --vcodec h264")
                 self.features[s.key] = {"dtype": "video", "shape": (h, w, c), "names": ["height", "width", "channels"]}
                 self.image_stats[s.key] = ImageStats(c)
             elif s.kind == "depth":

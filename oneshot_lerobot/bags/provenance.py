@@ -3,7 +3,7 @@ from the provenance that `convert` writes to `meta/conversion.json`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
@@ -48,6 +48,12 @@ class ConversionSummary:
     features: dict[str, dict]
     provenance: dict[str, Any]
     seconds: float
+    statuses: list[Any] = field(default_factory=list)  # batch.BagStatus of every bag given, in order
+
+    @property
+    def failed(self) -> list[Any]:
+        """The bags that did not convert (with --skip-failed; otherwise a failure stops the run)."""
+        return [s for s in self.statuses if s.status == "failed"]
 
     def lines(self) -> list[str]:
         out = [
@@ -74,7 +80,9 @@ class ConversionSummary:
                     f"  {bag['bag']}: {ep['frames']} frames from {ep['start_s']:.3f} s to {ep['end_s']:.3f} s"
                     f"{_clock_words(bag)}{note}"
                 )
-        return out
+        from .batch import status_lines
+
+        return out + status_lines(self.statuses)
 
 
 def card_lines(provenance: dict[str, Any]) -> list[str]:
