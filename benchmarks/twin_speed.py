@@ -8,7 +8,12 @@ stirred, the contact load is real). Three ways over the same span, from the same
 Each is repeated and the median taken; then two processes run the same at once (2 cores).
 Goal: twin >= 1.0x real time on one core, twin overhead over bare <= 15%.
 
-Run:  .venv/bin/python benchmarks/twin_speed.py [--balls 300] [--seconds 3] [--repeats 3]
+With a policy folder (`--policy`, default out/demo/policy when it exists): trials (`evaluation/trials.py`,
+approach -> scoop -> retract, nothing recorded, not branched) in simulated seconds per wall second, per core in this
+process, and the aggregate of the same jobs through `parallel.run_jobs` on 2 processes and on a local Ray instance
+of 2 CPUs (wall time of the whole batch, worker start-up included).
+
+Run:  .venv/bin/python benchmarks/twin_speed.py [--balls 300] [--seconds 3] [--repeats 3] [--policy DIR] [--trials 4]
 """
 
 from __future__ import annotations
@@ -92,7 +97,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--iterations", type=int, default=None, help="override the solver's iterations (ls = half)")
     p.add_argument("--one-process", action="store_true", help="skip the two-process run")
+    p.add_argument("--policy", default="out/demo/policy", help="policy folder for the trial figures")
+    p.add_argument("--trials", type=int, default=4, help="trials per backend (2 seeds)")
+    p.add_argument("--trials-only", action="store_true", help="only the trial figures")
     args = p.parse_args()
+    if args.trials_only:
+        trial_speed(args.policy, args.balls, args.trials)
+        return
     dt = 0.002
     print(f"twin speed: {args.balls} balls of radius 5 mm, {args.seconds:.1f} s simulated x {args.repeats} repeats "
           f"(medians), timestep {dt * 1000:.0f} ms, CPU {os.cpu_count()} cores")
@@ -122,6 +133,38 @@ def main() -> None:
         return
     agg = 2.0 / rows[1][1]["twin"]
     print(f"2 processes aggregate twin throughput: {agg:.2f}x real time ({agg / (1.0 / one['twin']):.2f}x one process)")
+    trial_speed(args.policy, args.balls, args.trials)
+
+
+def trial_speed(policy: str, n_balls: int, n_trials: int) -> None:
+    """Simulated seconds per wall second of scoop-only trials: one process, 2 processes, Ray with 2 CPUs."""
+    from pathlib import Path
+
+    if not (Path(policy) / "config.json").is_file():
+        print(f"trials: skipped ({policy} is not a policy folder: `make demo` writes out/demo/policy)")
+        return
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.trials import TrialJob, run_trials
+    from oneshot_lerobot.parallel import RunnerConfig
+
+    twin = nominal_twin(Path(policy))
+    jobs = [TrialJob(str(Path(policy).resolve()), twin, seed=1000 + i % 2, n_balls=n_balls, stop_skill="retract",
+                     container_shift_m=0.05) for i in range(n_trials)]
+    print(f"trials: {n_trials} scoop-only trials (approach -> retract, full, not branched), {n_balls} balls, "
+          "2 seeds (a worker settles each bed once)")
+    for label, runner in (("1 process", RunnerConfig("process", 1)), ("2 processes", RunnerConfig("process", 2)),
+                          ("ray, 2 CPUs", RunnerConfig("ray", 2))):
+        t0 = time.perf_counter()
+        try:
+            results = run_trials(jobs, runner)
+        except Exception as exc:  # noqa: BLE001 - e.g. Ray missing: say so, go on
+            print(f"  {label:12s} failed: {exc}")
+            continue
+        wall = time.perf_counter() - t0
+        sim = sum(r.sim_time_s for r in results)
+        cores = runner.workers
+        print(f"  {label:12s} {sim:6.1f} sim s in {wall:6.1f} wall s: {sim / wall:.2f} sim s per wall s "
+              f"({sim / wall / cores:.2f} per core)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,12 @@ preprocessor, `select_action`, its postprocessor, `.numpy()[0]` -> `env.step`. A
 `select_action(batch)` can be evaluated (`PolicyAdapter`); a policy with a skill runtime also reports the active
 skill per step and, at the end, its per-skill outcomes and F/T mass estimates.
 
+The camera renders once per state: a video frame reuses the observation's RGB frame when the env rendered it at
+that state (`ScoopingEnv.render`), and renders RGB alone only on the steps between camera frames; the frames are
+the same pixels either way. A worker's settled beds are kept (`twin.env`), which pays off where episodes share a
+seed (trials, `evaluation/trials.py`); `EvalSetup.reuse_frames=False, bed_cache=False` is the old cost, kept for
+`benchmarks/episode_cost.py`.
+
 A worker writes its episode (the one-episode rollout dataset and the video) into a temporary folder of its own and
 returns the files as bytes with the metrics: the driver unpacks them into its staging folder. Nothing assumes the
 driver's folders are visible to the worker (a Ray worker may run on another node).
@@ -154,6 +160,9 @@ class EvalSetup:
     vcodec: str = "libsvtav1"
     fps: int = int(CONTROL_RATE)
     rollouts: bool = True  # write every frame into the rollout dataset (off: metrics only, for benchmarks)
+    # the cost switches (results are the same either way; `benchmarks/episode_cost.py` measures both):
+    reuse_frames: bool = True  # a video frame is the observation's own when that was rendered at the same state
+    bed_cache: bool = True  # settled beds restored from the worker's cache (a hit needs the same seed and balls)
 
 
 @dataclass(frozen=True)
@@ -173,6 +182,7 @@ class EpisodeOutcome:
     image_stats: Any  # the episode's RGB statistics (dataset_io.writing.ImageStats)
     frames: int
     unknown_skills: list[str] = field(default_factory=list)
+    renders: int = 0  # camera frames the twin rendered for this episode (policy and video together)
 
     def unpack(self, parts_dir: Path, videos_dir: Path) -> tuple[Path | None, Path | None]:
         """Write the bundle's files where the driver keeps them: (the part's folder, the video's path)."""
@@ -229,7 +239,10 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
     _pin_threads()
     env = make_env(setup.twin_cfg.replace(n_balls=plan.n_balls), obs_type="pixels_agent_pos",
                    container_shift=suite.container_shift_m, max_episode_steps=suite.max_episode_steps,
-                   camera_every=suite.camera_every)
+                   camera_every=suite.camera_every, bed_cache=setup.bed_cache)
+    # the policy sees what lerobot-eval shows it (a frame every camera_every steps, held between); the video has
+    # a frame of every step: the observation's own where it is fresh, an RGB render of its own otherwise
+    film = env.render if setup.reuse_frames else env.unwrapped.sim.render_rgb
     writer = None
     video = EpisodeVideo(scratch / video_name(plan.index), fps=setup.fps) if plan.video else None
     vocab = {name: i for i, name in enumerate(setup.skill_vocab)}
@@ -244,7 +257,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
         tracker = MetricsTracker(plan, setup.twin_cfg.source.position, setup.twin_cfg.target.position, env.sim.cfg,
                                  info)
         if video is not None:
-            video.add(env.render())
+            video.add(film())
         while True:
             action = adapter.act(obs)
             skill = adapter.active_skill()
@@ -257,7 +270,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
                            vocab.get(skill, NO_SKILL) if skill is not None else NO_SKILL)
             tracker.step(reward, terminated, truncated, info)
             if video is not None:
-                video.add(env.render())
+                video.add(film())
             obs = next_obs
             if done:
                 break
@@ -276,7 +289,8 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
     metrics.wall_s = time.perf_counter() - t0
     return EpisodeOutcome(metrics, None, video.path.name if video else None,
                           writer.histogram if writer is not None else None,
-                          writer.image_stats if writer is not None else None, metrics.steps, sorted(unknown))
+                          writer.image_stats if writer is not None else None, metrics.steps, sorted(unknown),
+                          renders=env.unwrapped.sim.renders)
 
 
 def _pin_threads() -> None:

@@ -11,10 +11,21 @@ One runtime drives one robot (one env). Per control step `act(state, rgb, depth)
 (as perceived in the demonstration, world frame) replayed open loop, with no perception and no re-targeting.
 
 The hot path (`act` between camera looks) is plain numpy: well under a millisecond.
+
+Saved states (`get_state`/`set_state`): everything the runtime carries from one step to the next (which skill is
+active and its internal state, the F/T tare and filter, what perception found, the payload log), picklable, so a
+trial can start from the middle of a task. A state taken at the start of a skill (the step its predecessor ended)
+also keeps the arguments that skill was started with; restoring it into a runtime whose sequence was re-tuned
+(`retune`) starts that skill and the ones after it from the new parameters, as the un-branched run would have.
+
+Effort the robot itself measures (DESIGN.md section 9): per skill, the work of the external force the wrist F/T
+feels along the tool's path, sum |F_ext . dx| (J), F_ext the tared reading (`PayloadSensor.contact_force`).
 """
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +105,75 @@ class SkillRuntime:
         self.index = -1  # -1: perceiving
         self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.payload_log: list[tuple[str, float]] = []
+        self.effort_log: list[float] = [0.0] * len(self.skills)  # J, per skill: sum |F_ext . dx|
+        self.frames_seen = 0  # camera frames this episode looked at
+        self._start_args: tuple[RobotState, float] | None = None  # what the active skill was started with
+        self._last_pos: np.ndarray | None = None
+
+    def retune(self, tunables: Mapping[str, Mapping[str, Any]]) -> None:
+        """Set tunable parameters by skill name ({"unscoop": {"pour_pitch_offset": 0.1}}, every skill of that name)
+        and start a new episode with them."""
+        sequence = self.sequence
+        known = set(sequence.names)
+        unknown = sorted(set(tunables) - known)
+        if unknown:
+            raise SkillRuntimeError(f"no skill {unknown[0]!r} in this policy's sequence ({', '.join(sequence.names)})")
+        for i, spec in enumerate(sequence.skills):
+            for name, value in (tunables.get(spec.skill) or {}).items():
+                spec = spec.with_tunable(name, value)
+            sequence = sequence.replace_skill(i, spec)
+        self.sequence = sequence
+        self.reset()
+
+    def skill_index(self, name: str | int) -> int:
+        """The position in the sequence of a skill given by name (its first occurrence) or index."""
+        names = [s.name for s in self.skills]
+        if isinstance(name, int) and not isinstance(name, bool):
+            if not 0 <= name < len(names):
+                raise SkillRuntimeError(f"skill index {name} is outside the sequence (0..{len(names) - 1})")
+            return name
+        if name not in names:
+            raise SkillRuntimeError(f"no skill {name!r} in this policy's sequence ({', '.join(names)})")
+        return names.index(name)
+
+    # ------------------------------------------------------------------ saved states
+    def get_state(self) -> dict[str, Any]:
+        """Everything the next steps depend on, as a picklable dict (copies)."""
+        state = {"mode": self.mode, "steps": self.steps, "index": self.index, "hold_pose": self.hold_pose,
+                 "payload_log": self.payload_log, "effort_log": self.effort_log, "frames_seen": self.frames_seen,
+                 "payload": self.payload.__dict__, "skills": self.skills, "start_args": self._start_args,
+                 "last_pos": self._last_pos, "sequence": self.sequence.to_json(),
+                 "world": None if self.world is None else {"objects": self.world.objects,
+                                                           "samples": self.world._samples}}
+        return copy.deepcopy(state)
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Continue from `get_state`'s dict. The skills already finished come back as they were; a skill captured
+        at its start, and every skill after it, are rebuilt from this runtime's sequence (re-tuned or not) and the
+        active one started again with the arguments it was started with: the same numbers when nothing was
+        re-tuned, the new parameters' path when something was."""
+        if state["mode"] != self.mode:
+            raise SkillRuntimeError(f"a saved runtime state of mode {state['mode']!r} cannot continue in mode "
+                                    f"{self.mode!r}")
+        saved_names = [entry.get("skill") for entry in state["sequence"].get("skills", [])]
+        if saved_names != self.sequence.names:
+            raise SkillRuntimeError("the saved runtime state belongs to another skill sequence: capture it again "
+                                    "with this policy")
+        state = copy.deepcopy(state)
+        self.steps, self.index, self.hold_pose = state["steps"], state["index"], state["hold_pose"]
+        self.payload_log, self.effort_log = state["payload_log"], state["effort_log"]
+        self.frames_seen, self._start_args, self._last_pos = state["frames_seen"], state["start_args"], state["last_pos"]
+        self.payload.__dict__.update(state["payload"])
+        if self.world is not None:
+            self.world.objects, self.world._samples = state["world"]["objects"], state["world"]["samples"]
+        skills = state["skills"]
+        active = skills[self.index] if 0 <= self.index < len(skills) else None
+        at_start = active is not None and active.t == 0.0 and active.outcome is None and self._start_args is not None
+        first_rebuilt = self.index if at_start else self.index + 1
+        first_rebuilt = max(first_rebuilt, 0)
+        self.skills = skills[:first_rebuilt] + [make_skill(s, self.fps) for s in self.sequence.skills[first_rebuilt:]]
+        if at_start:
+            self._begin()
 
     @property
     def done(self) -> bool:
@@ -123,6 +203,7 @@ class SkillRuntime:
             depth_mm: np.ndarray | None = None) -> np.ndarray:
         state = RobotState.from_vector(state_vector)
         self.payload.update(state)
+        self._add_effort(state)
         if self.mode == "replay":
             k = min(self.steps, len(self._replay_pos) - 1)
             self.steps += 1
@@ -136,6 +217,7 @@ class SkillRuntime:
             return _action(*self.hold_pose, np.zeros(6))
         skill = self.skills[self.index]
         if isinstance(skill, VisualServoing) and rgb is not None and skill.wants_image(self.ctx):
+            self.frames_seen += 1
             self.world.observe(rgb, depth_mm)
             self.world.commit()
             skill.retarget(self.ctx)
@@ -147,8 +229,15 @@ class SkillRuntime:
             self._start_next(state)
         return _action(pos, quat, wrench)
 
+    def _add_effort(self, state: RobotState) -> None:
+        """The wrist-measured work of the external force over the last step, booked to the skill running."""
+        if self._last_pos is not None and 0 <= self.index < len(self.skills):
+            self.effort_log[self.index] += abs(float(self.payload.contact_force @ (state.pos - self._last_pos)))
+        self._last_pos = state.pos.copy()
+
     def _perceive(self, state: RobotState, rgb, depth_mm) -> np.ndarray:
         if rgb is not None:
+            self.frames_seen += 1
             self.world.observe(rgb, depth_mm)
         self.payload.add_tare_sample()
         self.steps += 1
@@ -162,13 +251,19 @@ class SkillRuntime:
         self.index += 1
         if self.done:
             return
+        self._start_args = (copy.deepcopy(state), self.steps * self.dt)
+        self._begin()
+
+    def _begin(self) -> None:
+        """Start the active skill from `_start_args` (a transition aims at where the next real skill starts)."""
+        state, clock = self._start_args
         skill = self.skills[self.index]
         if isinstance(skill, Transition):
             nxt = next((s for s in self.skills[self.index + 1:] if not isinstance(s, Transition)), None)
             if nxt is not None:
                 pos, quat = nxt.world_path(self.ctx)
                 skill.goal_pose = (pos[0], quat[0])
-        skill.start(self.ctx, state, self.steps * self.dt)
+        skill.start(self.ctx, state, clock)
 
     # ------------------------------------------------------------------ report
     def report(self) -> dict[str, Any]:
@@ -179,7 +274,8 @@ class SkillRuntime:
             skills.append({"skill": s.name, "kind": s.kind, "transition": s.transition, "reference": s.reference,
                            "outcome": outcome, "reason": s.reason,
                            "t_start_s": None if s.t_start is None else round(s.t_start, 3),
-                           "t_end_s": None if s.t_end is None else round(s.t_end, 3)})
+                           "t_end_s": None if s.t_end is None else round(s.t_end, 3),
+                           "ft_work_j": round(self.effort_log[i], 5)})
         for entry, (name, mass) in zip([e for e in skills if e["outcome"] not in ("running", "pending")], self.payload_log):
             entry["payload_kg_end"] = round(mass, 5)
         return {"mode": self.mode, "skills": skills, "ft_estimate": self._ft_estimate(),

@@ -106,6 +106,25 @@ class ImpedanceController:
         self._lam = np.eye(6)
         self._null_m = np.zeros((n, n))
 
+    # the Python state `torques` carries from one physics step to the next (the rest is scratch or constant)
+    STATE_FIELDS = ("posture", "_steps_since_dynamics", "_lam", "_null_m")
+
+    def get_state(self) -> dict:
+        """What a saved twin state needs of this controller: the posture and the cached dynamics (refreshed every
+        DYNAMICS_UPDATE_STEPS steps, so the next steps depend on when and where they were last computed)."""
+        return {name: np.copy(getattr(self, name)) if isinstance(getattr(self, name), np.ndarray)
+                else getattr(self, name) for name in self.STATE_FIELDS}
+
+    def set_state(self, state: dict) -> None:
+        for name in self.STATE_FIELDS:
+            value = state[name]
+            setattr(self, name, np.copy(value) if isinstance(value, np.ndarray) else value)
+
+    def forget_dynamics(self) -> None:
+        """Refresh Lambda and the projector at the next call, whatever ran before (an episode's start does not
+        depend on the one before it)."""
+        self._steps_since_dynamics = DYNAMICS_UPDATE_STEPS
+
     def site_pose(self) -> tuple[np.ndarray, np.ndarray]:
         import mujoco
 

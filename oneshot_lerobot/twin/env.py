@@ -23,8 +23,22 @@ also carries `final_info` = {"is_success": ...}: in a vector env (what `lerobot-
 same-step autoreset) gymnasium puts the last step's info there itself, and `make_env`'s `EpisodeLimit` wrapper does
 the same for a single env.
 
-`camera_every=k` renders the camera on every k-th step only and repeats the last frame in between, as a camera
-slower than the control loop would (rendering is most of a step's cost on a CPU).
+When the camera renders (rendering is most of a step's cost on a CPU), the render policy says:
+- "every" (the default, what gymnasium and `lerobot-eval` expect: pixels in every observation): `camera_every=k`
+  renders on every k-th step only and repeats the last frame in between, as a camera slower than the control loop
+  would;
+- "on_request" (`set_render_policy("on_request")`): the caller says before `reset()`/`step()` whether the next
+  observation needs fresh pixels (`request_frame()`, e.g. because the policy will look at it); otherwise the last
+  frame is repeated (black before the first). Either way `frame_fresh` (and `info["frame_fresh"]`) says whether the
+  observation's pixels were rendered for it.
+`render()` returns the observation's RGB frame when that frame was rendered at the current state (one render for
+both the policy and a video) and renders RGB alone otherwise.
+
+Saved states (`get_state`/`set_state`, `TwinState`): MuJoCo's whole `MjData` (the integration state and the
+quantities derived from it, which the observation reads as the last physics step left them) plus the Python state
+of the env, its sim and its arm driver; restoring one and stepping on gives the same episode, bit for bit. A reset
+keeps the settled bed of each (scene, container placement, bed seed) in a small per-process cache and restores it
+the next time instead of dropping and settling the balls again (`bed_cache=False` settles every time).
 """
 
 from __future__ import annotations
@@ -42,6 +56,7 @@ from ..constants import CAMERA, CONTROL_RATE, GYM_ID, JOINT_NAMES
 from ..geometry import yaw_pitch_quat
 from .config import TwinConfig
 from .demonstrator import START_HEIGHT
+from .state import TwinState, TwinStateError
 
 # the robot I/O contract lives in constants.py; these names stay importable from here for existing importers
 ACTION_NAMES = constants.ACTION_NAMES
@@ -59,6 +74,11 @@ SETTLED_TIME = 0.5  # s: a delivery counts as settled when the scoop is empty an
 MAX_CAMERA_EVERY = 30  # env steps between camera frames, at most (1 s at 30 Hz)
 GRAMS_PER_KG = 1000.0
 MAX_CONTAINER_SHIFT = 0.1  # m, per axis
+RENDER_EVERY = "every"  # a fresh frame every camera_every steps (gymnasium's and lerobot-eval's expectation)
+RENDER_ON_REQUEST = "on_request"  # a fresh frame only where request_frame() asked for one
+RENDER_POLICIES = (RENDER_EVERY, RENDER_ON_REQUEST)
+BED_CACHE_SIZE = 8  # settled beds kept per process (~1 MB each for 300 balls)
+_BEDS: dict[tuple[str, int], TwinState] = {}
 
 
 def start_pose(cfg: TwinConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +121,8 @@ class ScoopingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_RATE}
 
     def __init__(self, cfg: TwinConfig | None = None, *, obs_type: str = "pixels_agent_pos",
-                 render_mode: str | None = "rgb_array", container_shift: float = 0.0, camera_every: int = 1) -> None:
+                 render_mode: str | None = "rgb_array", container_shift: float = 0.0, camera_every: int = 1,
+                 render_policy: str = RENDER_EVERY, bed_cache: bool = True) -> None:
         if obs_type not in OBS_TYPES:
             raise ValueError(f"obs_type={obs_type!r}: choose one of {', '.join(OBS_TYPES)}")
         if not 0.0 <= container_shift <= MAX_CONTAINER_SHIFT:
@@ -109,6 +130,12 @@ class ScoopingEnv(gym.Env):
         if not 1 <= int(camera_every) <= MAX_CAMERA_EVERY:
             raise ValueError(f"camera_every={camera_every}: must be within [1, {MAX_CAMERA_EVERY}] steps")
         self.camera_every = int(camera_every)
+        self.set_render_policy(render_policy)
+        self.bed_cache = bool(bed_cache)
+        self.beds_settled = 0  # resets that dropped and settled a bed (the others restored one)
+        self._frame_requested = False
+        self._frame_current = False  # the held frame shows the state as it is now
+        self.frame_fresh = False
         self._frames = None
         self._effort = 0.0
         self._settled_steps = 0
@@ -121,8 +148,9 @@ class ScoopingEnv(gym.Env):
         from .robot import ArmDriver
         from .sim import TwinSim
 
-        self.sim = TwinSim(base)
+        self.sim = TwinSim(base, shared_model=True)
         self.arm = ArmDriver(self.sim)
+        self._base_key = repr(self.sim.cfg)
         cam = base.camera
         state_space = spaces.Box(-np.inf, np.inf, (len(STATE_NAMES),), np.float32)
         obs = {"agent_pos": state_space}
@@ -151,20 +179,51 @@ class ScoopingEnv(gym.Env):
             target=dataclasses.replace(self.base_cfg.target, position=tuple(float(v) for v in tgt)),
         ).validate()
         self.sim.cfg = cfg
-        pos, quat = start_pose(cfg)
-        self.arm.plan_start(pos, quat, via=task_poses(cfg))
         bed_seed = int(rng.integers(0, 2**31 - 1))
-        self.sim.reset(bed_seed, hold=self.arm.hold)
+        self._reset_bed(cfg, bed_seed)
         self._substep_index = 0
         self._steps = 0
         self._last_target_mass = 0.0
         self._frames = None
+        self._frame_current = False
         self._effort = 0.0
         self._settled_steps = 0
         self._start_time = self.sim.time
-        return self._observation(), self._info()
+        obs = self._observation()
+        info = self._info()
+        info["frame_fresh"] = self.frame_fresh
+        return obs, info
+
+    def _reset_bed(self, cfg: TwinConfig, bed_seed: int) -> None:
+        """The arm at its start posture and the bed dropped and settled, or the same restored from the cache: a
+        function of the placed config and the bed seed alone (the controller forgets its cached dynamics)."""
+        key = (repr(cfg), bed_seed)
+        saved = _BEDS.get(key) if self.bed_cache else None
+        if saved is not None:
+            self._restore_physics(saved)
+            return
+        pos, quat = start_pose(cfg)
+        self.arm.plan_start(pos, quat, via=task_poses(cfg))
+        self.sim.reset(bed_seed, hold=self.arm.hold)
+        self.beds_settled += 1
+        if self.bed_cache:
+            while len(_BEDS) >= BED_CACHE_SIZE:
+                _BEDS.pop(next(iter(_BEDS)))
+            _BEDS[key] = self._physics_state()
+
+    # ------------------------------------------------------------- render policy
+    def set_render_policy(self, policy: str) -> None:
+        """"every" (camera_every, the default) or "on_request" (fresh pixels only after `request_frame()`)."""
+        if policy not in RENDER_POLICIES:
+            raise ValueError(f"render_policy={policy!r}: choose one of {', '.join(RENDER_POLICIES)}")
+        self.render_policy = policy
+
+    def request_frame(self) -> None:
+        """The next observation (of `reset` or `step`) carries freshly rendered pixels (policy "on_request")."""
+        self._frame_requested = True
 
     def step(self, action):
+        self._frame_current = False
         action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
         self.arm.command(action[0:3], action[3:7], action[7:13])
         self.advance(1.0 / CONTROL_RATE)
@@ -178,7 +237,9 @@ class ScoopingEnv(gym.Env):
         terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
         info = self._info(masses)
         info["is_success"] = bool(success)
-        return self._observation(), float(reward), terminated, False, info  # truncation: gymnasium's TimeLimit
+        obs = self._observation()
+        info["frame_fresh"] = self.frame_fresh
+        return obs, float(reward), terminated, False, info  # truncation: gymnasium's TimeLimit
 
     def advance(self, duration: float) -> int:
         """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
@@ -190,6 +251,7 @@ class ScoopingEnv(gym.Env):
         stop = int(round((start * dt + duration) / dt))
         model, data, arm = sim.model, sim.data, self.arm
         ctrl, qvel = arm.torque_slice, sim.index.arm_dof
+        self._frame_current = False
         work = 0.0
         for _ in range(stop - start):
             arm.physics_step()
@@ -200,7 +262,45 @@ class ScoopingEnv(gym.Env):
         return stop - start
 
     def render(self):
+        """The camera's RGB frame of the current state: the observation's own frame when it was rendered at this
+        state (no second render), a fresh RGB render otherwise."""
+        if self._frame_current and self._frames is not None:
+            return self._frames[0]
         return self.sim.render_rgb()
+
+    # ------------------------------------------------------------- saved states
+    def get_state(self) -> TwinState:
+        """Everything that decides what this env does from now on (see the module doc), as a `TwinState`."""
+        env = {name: getattr(self, name) for name in ENV_STATE_FIELDS}
+        if self._frames is not None:
+            env["_frames"] = tuple(f.copy() for f in self._frames)
+        return dataclasses.replace(self._physics_state(), env=env)
+
+    def _physics_state(self) -> TwinState:
+        """MuJoCo's data, the placed config, the phase and the arm driver: what a settled bed is."""
+        import copy
+
+        return TwinState(base_key=self._base_key, data=copy.copy(self.sim.data), cfg=self.sim.cfg,
+                         phase=self.sim.phase, arm=self.arm.get_state(), env={})
+
+    def set_state(self, state: TwinState) -> None:
+        """Put the env back where `get_state` found it (a state of the same scene: ball count, camera, ...)."""
+        self._restore_physics(state)
+        for name in ENV_STATE_FIELDS:
+            value = state.env[name]
+            setattr(self, name, tuple(f.copy() for f in value) if name == "_frames" and value is not None else value)
+        self._frame_requested = False
+
+    def _restore_physics(self, state: TwinState) -> None:
+        import mujoco
+
+        if state.base_key != self._base_key:
+            raise TwinStateError("the saved twin state belongs to another scene (ball count, camera or physics "
+                                 "differ): restore it into an env built from the config it was saved from")
+        mujoco.mj_copyData(self.sim.data, self.sim.model, state.data)
+        self.sim.cfg = state.cfg
+        self.sim.phase = state.phase
+        self.arm.set_state(state.arm)
 
     def close(self):
         self.sim.close()
@@ -211,11 +311,31 @@ class ScoopingEnv(gym.Env):
         pos, quat = self.sim.tcp_pose()
         return np.concatenate([q, pos, quat, self.sim.wrench()]).astype(np.float32)
 
+    def current_observation(self) -> dict:
+        """The observation of the current state without rendering (the held frame): what a run restored from a saved
+        state continues from, the same observation the step before the save returned."""
+        obs = {"agent_pos": self.state_vector()}
+        if self.obs_type == "pixels_agent_pos" and self._frames is not None:
+            obs["pixels"] = {CAMERA: self._frames[0]}
+            obs["depth"] = {CAMERA: self._frames[1]}
+        return obs
+
     def _observation(self) -> dict:
         obs = {"agent_pos": self.state_vector()}
+        requested, self._frame_requested = self._frame_requested, False
+        self.frame_fresh = False
         if self.obs_type == "pixels_agent_pos":
-            if self._frames is None or self._steps % self.camera_every == 0:
+            if self.render_policy == RENDER_EVERY:
+                fresh = self._frames is None or self._steps % self.camera_every == 0
+            else:
+                fresh = requested
+            if fresh:
                 self._frames = self.sim.render_rgbd()
+                self._frame_current = self.frame_fresh = True
+            elif self._frames is None:  # on request, nothing asked for yet: a black frame, flagged stale
+                cam = self.sim.cfg.camera
+                self._frames = (np.zeros((cam.height, cam.width, 3), np.uint8),
+                                np.zeros((cam.height, cam.width), np.uint16))
             rgb, depth = self._frames
             obs["pixels"] = {CAMERA: rgb}
             obs["depth"] = {CAMERA: depth}
@@ -229,6 +349,11 @@ class ScoopingEnv(gym.Env):
         return {"ground_truth": gt, "metrics": metrics, "is_success": False}
 
 
+# the env's own Python state that a saved state carries (besides MuJoCo's data, the sim's and the arm's)
+ENV_STATE_FIELDS = ("_substep_index", "_steps", "_last_target_mass", "_frames", "_frame_current", "frame_fresh",
+                    "_effort", "_settled_steps", "_start_time")
+
+
 class EpisodeLimit(TimeLimit):
     """Gymnasium's `TimeLimit` as `make_env` wraps the env: truncates at `max_episode_steps` (never on the step that
     also terminates), puts the last step's `is_success` into `info["final_info"]` as a vector env's autoreset does,
@@ -240,6 +365,11 @@ class EpisodeLimit(TimeLimit):
         if terminated or truncated:
             info["final_info"] = {"is_success": bool(info.get("is_success", False))}
         return obs, reward, terminated, truncated, info
+
+    def set_state(self, state: TwinState) -> None:
+        """`ScoopingEnv.set_state`, and the step limit counted from the saved episode's start."""
+        self.env.set_state(state)
+        self._elapsed_steps = self.env._steps
 
     def __getattr__(self, name: str):
         if name.startswith("__") or name == "env":  # copy/pickle probes, and no recursion before __init__ ran

@@ -83,7 +83,21 @@ class ArmDriver:
         self.setpoint = (np.asarray(pos, float).copy(), np.asarray(quat, float).copy())
         self.target = self.setpoint
         self.wrench = np.zeros(6)
+        self.controller.forget_dynamics()
         return q
+
+    def get_state(self) -> dict:
+        """The driver's Python state (start configuration, set-point, target, wrench, the controller's caches)."""
+        return {"q_start": self.q_start.copy(), "setpoint": tuple(np.copy(v) for v in self.setpoint),
+                "target": tuple(np.copy(v) for v in self.target), "wrench": np.copy(self.wrench),
+                "controller": self.controller.get_state()}
+
+    def set_state(self, state: dict) -> None:
+        self.q_start = state["q_start"].copy()
+        self.setpoint = tuple(np.copy(v) for v in state["setpoint"])
+        self.target = tuple(np.copy(v) for v in state["target"])
+        self.wrench = np.copy(state["wrench"])
+        self.controller.set_state(state["controller"])
 
     def hold(self, initial: bool = False) -> None:
         """The `TwinSim.reset` hook: on the first call put the arm at the start configuration, then hold it."""

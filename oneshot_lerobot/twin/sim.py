@@ -36,15 +36,38 @@ class MassReport:
                 "in_flight": self.in_flight}
 
 
-class TwinSim:
-    """The cell for one config. `reset(seed)` rebuilds the bed (containers stay where the config puts them)."""
+MODEL_CACHE_SIZE = 4  # compiled models kept per process (one per ball count and scene a worker has seen)
+_MODELS: dict[str, tuple] = {}
 
-    def __init__(self, cfg: TwinConfig) -> None:
+
+def compiled_model(cfg: TwinConfig):
+    """`build_model(cfg)`, compiled once per process and shared (nothing changes a model after compilation): a
+    worker running many episodes of one scene pays for the MjSpec compilation once. The containers are mocap bodies
+    placed at reset, so their positions do not change the model; the key is the config's repr (frozen, exact)."""
+    key = repr(cfg)
+    hit = _MODELS.pop(key, None)
+    if hit is None:
+        hit = build_model(cfg)
+        while len(_MODELS) >= MODEL_CACHE_SIZE:
+            _MODELS.pop(next(iter(_MODELS)))
+    _MODELS[key] = hit  # most recently used last
+    return hit
+
+
+class TwinSim:
+    """The cell for one config. `reset(seed)` rebuilds the bed (containers stay where the config puts them).
+
+    `shared_model=True` takes the compiled model from the per-process cache (`compiled_model`) instead of compiling
+    its own; the data (the state) is always this sim's own. `renders` counts camera frames rendered (RGB or RGB-D:
+    one each), what a caller checks to know the camera ran only when someone needed a picture."""
+
+    def __init__(self, cfg: TwinConfig, *, shared_model: bool = False) -> None:
         import mujoco
 
         self.cfg = cfg.validate()
-        self.model, self.index = build_model(cfg)
+        self.model, self.index = compiled_model(self.cfg) if shared_model else build_model(cfg)
         self.data = mujoco.MjData(self.model)
+        self.renders = 0
         self._renderer = None
         self._quat = np.zeros(4)
         self.phase = "idle"
@@ -186,6 +209,7 @@ class TwinSim:
     def render_rgbd(self) -> tuple[np.ndarray, np.ndarray]:
         """RGB (H, W, 3) uint8 and depth (H, W) uint16 in mm (0 = no reading) from the Kinect-like camera."""
         renderer = self._ensure_renderer()
+        self.renders += 1
         renderer.update_scene(self.data, camera=self.index.camera)
         renderer.disable_depth_rendering()
         rgb = renderer.render().copy()
@@ -198,7 +222,9 @@ class TwinSim:
         return rgb, depth_mm
 
     def render_rgb(self) -> np.ndarray:
+        """The RGB image alone (what a video needs): the same pixels as `render_rgbd()[0]` of the same state."""
         renderer = self._ensure_renderer()
+        self.renders += 1
         renderer.update_scene(self.data, camera=self.index.camera)
         return renderer.render().copy()
 

@@ -70,3 +70,37 @@ def test_folders_the_runtime_cannot_run_are_refused_with_the_file_named(folder, 
         SkillRuntime.from_folder(broken)
     with pytest.raises(ValueError, match="mode='dance'"):
         SkillRuntime.from_folder(folder, mode="dance")
+
+
+def test_a_saved_runtime_state_continues_as_the_runtime_it_was_taken_from(folder):
+    """get_state/set_state: a runtime restored mid-sequence gives the same actions as the one it was saved from,
+    and the state pickles (it travels to workers)."""
+    import pickle
+
+    from oneshot_lerobot.skills.runtime import PERCEIVE_STEPS, SkillRuntime
+
+    a, b = SkillRuntime.from_folder(folder), SkillRuntime.from_folder(folder)
+    state = _state([-0.1, 0.0, 0.22], [1, 0, 0, 0])
+    for _ in range(PERCEIVE_STEPS + 5):
+        a.act(state)
+    b.set_state(pickle.loads(pickle.dumps(a.get_state())))
+    assert b.active_skill == a.active_skill and b.steps == a.steps
+    for k in range(20):
+        moved = _state([-0.1 + 0.002 * k, 0.0, 0.22 - 0.001 * k], [1, 0, 0, 0])
+        assert np.array_equal(a.act(moved), b.act(moved))
+    assert a.report() == b.report()
+
+
+def test_retune_sets_tunables_by_skill_name_and_refuses_unknown_skills(folder):
+    from oneshot_lerobot.skills.runtime import SkillRuntime, SkillRuntimeError
+
+    rt = SkillRuntime.from_folder(folder)
+    names = rt.sequence.names
+    assert "scoop" in names
+    rt.retune({"scoop": {"orientation_offsets": [0.1]}})
+    assert rt.sequence.skills[names.index("scoop")].tuned and rt.index == -1
+    assert rt.skill_index("scoop") == names.index("scoop")
+    with pytest.raises(SkillRuntimeError, match="no skill 'stir'"):
+        rt.retune({"stir": {"x": 1.0}})
+    with pytest.raises(SkillRuntimeError, match="no skill 'stir'"):
+        rt.skill_index("stir")
