@@ -192,7 +192,7 @@ def main() -> None:
     factory()  # imports and first-load costs are the worker's, once: not an episode's
     plans = plan_episodes(suite.replace(episodes=args.episodes), videos=args.episodes)
     setups = {"before": EvalSetup(twin, suite, factory, vocab, "local/cost", "cost", reuse_frames=False,
-                                  bed_cache=False),
+                                  bed_cache=False, camera_rate_video=False),
               "after": EvalSetup(twin, suite, factory, vocab, "local/cost", "cost")}
     instrument()
     print(f"episode cost: policy {policy}, suite {suite.name} (camera every {suite.camera_every} steps), "

@@ -162,6 +162,7 @@ class EvalSetup:
     rollouts: bool = True  # write every frame into the rollout dataset (off: metrics only, for benchmarks)
     # the cost switches (results are the same either way; `benchmarks/episode_cost.py` measures both):
     reuse_frames: bool = True  # a video frame is the observation's own when that was rendered at the same state
+    camera_rate_video: bool = True  # the video shows the camera's frames at its rate (no renders of its own)
     bed_cache: bool = True  # settled beds restored from the worker's cache (a hit needs the same seed and balls)
 
 
@@ -240,11 +241,23 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
     env = make_env(setup.twin_cfg.replace(n_balls=plan.n_balls), obs_type="pixels_agent_pos",
                    container_shift=suite.container_shift_m, max_episode_steps=suite.max_episode_steps,
                    camera_every=suite.camera_every, bed_cache=setup.bed_cache)
-    # the policy sees what lerobot-eval shows it (a frame every camera_every steps, held between); the video has
-    # a frame of every step: the observation's own where it is fresh, an RGB render of its own otherwise
+    # the policy sees what lerobot-eval shows it (a frame every camera_every steps, held between). The video shows
+    # the camera's own frames at the camera's rate (camera_rate_video: no render of its own); otherwise a frame of
+    # every step: the observation's own where it is fresh, an RGB render of its own between
     film = env.render if setup.reuse_frames else env.unwrapped.sim.render_rgb
+    camera_video = setup.camera_rate_video and setup.reuse_frames
     writer = None
-    video = EpisodeVideo(scratch / video_name(plan.index), fps=setup.fps) if plan.video else None
+    video_fps = setup.fps / suite.camera_every if camera_video else setup.fps
+    video = EpisodeVideo(scratch / video_name(plan.index), fps=video_fps) if plan.video else None
+
+    def film_step(observation: dict) -> None:
+        if video is None:
+            return
+        if not camera_video:
+            video.add(film())
+        elif env.unwrapped.frame_fresh:
+            video.add(observation["pixels"][CAMERA])
+
     vocab = {name: i for i, name in enumerate(setup.skill_vocab)}
     unknown: set[str] = set()
     try:
@@ -256,8 +269,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
                                    task=setup.task, vcodec=setup.vcodec)
         tracker = MetricsTracker(plan, setup.twin_cfg.source.position, setup.twin_cfg.target.position, env.sim.cfg,
                                  info)
-        if video is not None:
-            video.add(film())
+        film_step(obs)
         while True:
             action = adapter.act(obs)
             skill = adapter.active_skill()
@@ -269,8 +281,7 @@ def run_episode(plan: EpisodePlan, setup: EvalSetup, scratch: Path) -> EpisodeOu
                 writer.add(obs, action, reward, done, bool(info.get("is_success", False)),
                            vocab.get(skill, NO_SKILL) if skill is not None else NO_SKILL)
             tracker.step(reward, terminated, truncated, info)
-            if video is not None:
-                video.add(film())
+            film_step(next_obs)
             obs = next_obs
             if done:
                 break

@@ -19,9 +19,11 @@ VIDEO_CRF = "23"  # libx264's default quality
 class EpisodeVideo:
     """`add(frame)` RGB uint8 (H, W, 3) frames, then `close()`; odd sizes are cropped to even (yuv420p needs it)."""
 
-    def __init__(self, path: Path, fps: int = VIDEO_FPS) -> None:
+    def __init__(self, path: Path, fps: float = VIDEO_FPS) -> None:
         self.path = Path(path)
-        self.fps = int(fps)
+        from fractions import Fraction
+
+        self.fps = Fraction(fps).limit_denominator(1001)  # e.g. 10 Hz for a camera every 3rd step of 30 Hz
         self._container = None
         self._stream = None
         self.frames = 0

@@ -62,8 +62,8 @@ def test_an_eval_episode_renders_once_per_state_and_writes_the_same_pixels(tmp_p
     import pandas as pd
 
     fake_policy_folder(tmp_path / "policy")
-    new, new_dir = _episode(tmp_path, "new")
-    old, old_dir = _episode(tmp_path, "old", reuse_frames=False, bed_cache=False)
+    new, new_dir = _episode(tmp_path, "new", camera_rate_video=False)  # a video frame per step, as before
+    old, old_dir = _episode(tmp_path, "old", reuse_frames=False, bed_cache=False, camera_rate_video=False)
     steps = new.frames
     assert steps == old.frames == 12
     assert old.renders == steps + 1 + (steps // 3 + 1)  # a video frame per state plus the policy's RGB-D frames
@@ -83,3 +83,26 @@ def test_an_eval_episode_renders_once_per_state_and_writes_the_same_pixels(tmp_p
         [d["bytes"] for d in tables[1]["observation.depth.kinect"]]
     videos = [sorted((d / "part" / "videos").rglob("*.mp4")) for d in (new_dir, old_dir)]
     assert [p.read_bytes() for p in videos[0]] == [p.read_bytes() for p in videos[1]]
+
+
+def test_the_default_video_shows_the_camera_frames_at_the_camera_rate(tmp_path):
+    """With the default switches the video costs no render of its own: its frames are the camera's fresh frames
+    (the ones the rollout dataset records), at the camera's rate (30 Hz / camera_every)."""
+    import av
+
+    fake_policy_folder(tmp_path / "policy")
+    outcome, folder = _episode(tmp_path, "camera")
+    steps = outcome.frames
+    assert outcome.renders == steps // 3 + 1  # the policy's RGB-D frames only
+    with av.open(str(folder / "eval_episode_0.mp4")) as container:
+        stream = container.streams.video[0]
+        assert float(stream.average_rate) == 10.0
+        video = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    assert len(video) == steps // 3 + 1
+    reference, _ = _episode(tmp_path, "reference", camera_rate_video=False)
+    per_step = []
+    with av.open(str(tmp_path / "reference" / "eval_episode_0.mp4")) as container:
+        per_step = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    fresh = per_step[::3]  # the camera renders at reset and every 3rd step
+    assert len(fresh) == len(video)
+    assert all(np.abs(a.astype(int) - b.astype(int)).mean() < 3.0 for a, b in zip(video, fresh))  # same frames (H.264)

@@ -98,3 +98,15 @@ def test_demonstration_scoops_and_transfers_balls():
     assert m.target > 5 * cfg.ball_mass
     assert m.spilled <= 2 * cfg.ball_mass
     assert [p for p, _, _ in plan.phase_spans()] == ["idle", "approach", "scoop", "lift", "move_to_goal", "unscoop"]
+
+
+def test_the_controllers_rotation_error_is_geometrys():
+    """The impedance loop's MuJoCo-native rotation error (a speed path) computes geometry.rotation_error."""
+    from oneshot_lerobot.geometry import quat_from_rotvec, rotation_error
+    from oneshot_lerobot.twin.control import orientation_error
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        a = quat_from_rotvec(rng.uniform(-3, 3, 3))
+        b = quat_from_rotvec(rng.uniform(-3, 3, 3))
+        assert np.allclose(orientation_error(a, b), rotation_error(a, b), atol=1e-12)
