@@ -23,12 +23,15 @@ Backends:
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
+import shutil
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, is_dataclass
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from .errors import OneShotError, UsageError
@@ -232,6 +235,41 @@ class _RayBackend:
         self.in_flight.clear()
         if self.started_here:
             self.ray.shutdown()
+
+
+# ---------------------------------------------------------------- files that travel with a result
+def pack_folder(folder: Path) -> bytes | None:
+    """The files under `folder` as one uncompressed tar (videos and PNGs are compressed already), members in name
+    order so the same files give the same bytes; None for an empty folder. A worker returns its outputs this way:
+    the driver's folders need not be visible to it (a Ray worker on another node)."""
+    import io
+    import tarfile
+
+    paths = sorted(Path(folder).rglob("*"))
+    if not paths:
+        return None
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:") as tar:
+        for path in paths:
+            tar.add(path, arcname=path.relative_to(folder).as_posix(), recursive=False)
+    return buf.getvalue()
+
+
+@contextlib.contextmanager
+def unpacked(blob: bytes, parent: Path) -> Iterator[Path]:
+    """`pack_folder`'s bytes extracted into a temporary folder under `parent` (the driver's staging folder, so
+    what the caller renames out of it stays on one file system); whatever is left there is removed after."""
+    import io
+    import tarfile
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix=".unpack-", dir=parent))
+    try:
+        with tarfile.open(fileobj=io.BytesIO(blob), mode="r:") as tar:
+            tar.extractall(tmp, filter="data")
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 # ---------------------------------------------------------------- the one entry point

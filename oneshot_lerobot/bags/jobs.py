@@ -15,10 +15,8 @@ its one-line reason instead of stopping every other job.
 
 from __future__ import annotations
 
-import io
 import os
 import shutil
-import tarfile
 import tempfile
 import traceback
 from dataclasses import dataclass
@@ -26,11 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import OneShotError
+from ..parallel import pack_folder, unpacked
 from .checks import BagCheck, check_bag, sha256_of
 from .clocks import BagClock
 from .recipe import Recipe
 
-PART_DIR = "part"  # inside a bag's tar: its one-bag dataset
+PART_DIR = "part"  # in a worker's scratch folder: its one-bag dataset (packed alone with parallel.pack_folder)
 SCRATCH_PREFIX = "oneshot-bag-"
 DRY_RUN_REPO_ID = "local/dry-run"
 
@@ -142,21 +141,9 @@ class BagResult:
         """Write the bundle's dataset at `part` (which must not exist) and let the bytes go."""
         if self.bundle is None:
             return
-        with tempfile.TemporaryDirectory(dir=part.parent) as tmp:
-            with tarfile.open(fileobj=io.BytesIO(self.bundle), mode="r:") as tar:
-                tar.extractall(tmp, filter="data")
-            (Path(tmp) / PART_DIR).rename(part)
+        with unpacked(self.bundle, part.parent) as tmp:
+            tmp.rename(part)
         self.bundle = None
-
-
-def _bundle(folder: Path) -> bytes:
-    """`folder` as the `part/` of an uncompressed tar, members in name order (the same bytes for the same files)."""
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:") as tar:
-        tar.add(folder, arcname=PART_DIR, recursive=False)
-        for path in sorted(folder.rglob("*")):
-            tar.add(path, arcname=f"{PART_DIR}/{path.relative_to(folder).as_posix()}", recursive=False)
-    return buf.getvalue()
 
 
 def convert_bag_job(job: BagJob) -> BagResult:
@@ -168,7 +155,7 @@ def convert_bag_job(job: BagJob) -> BagResult:
     try:
         provenance = write_bag_dataset(Path(job.bag), job.recipe, root, job.repo_id, vcodec=job.vcodec,
                                        progress_position=0, quiet=job.quiet, clock=job.clock, sha256=job.sha256)
-        return BagResult(job.index, True, provenance=provenance, bundle=_bundle(root) if scratch else None)
+        return BagResult(job.index, True, provenance=provenance, bundle=pack_folder(root) if scratch else None)
     except Exception as exc:  # noqa: BLE001 - with keep_going, any failure of this bag is its result
         if job.dest:
             shutil.rmtree(job.dest, ignore_errors=True)  # no half-written part beside the good ones

@@ -30,7 +30,6 @@ import io
 import os
 import shutil
 import sys
-import tarfile
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -42,7 +41,7 @@ import numpy as np
 
 from ..constants import CAMERA, CONTROL_RATE, depth_key
 from ..errors import OneShotError
-from ..parallel import RunnerConfig, run_jobs
+from ..parallel import RunnerConfig, pack_folder, run_jobs, unpacked
 from .metrics import EpisodeMetrics, EpisodePlan, MetricsTracker
 from .rollout_dataset import NO_SKILL, RolloutWriter
 from .suite import EvalSuite
@@ -115,7 +114,6 @@ class PolicyAdapter:
 def load_oneshot_policy(path: str, mode: str | None = None) -> PolicyAdapter:
     """`OneShotPolicy.from_pretrained(path)` with its saved pre/post processors, `mode` overriding the config's."""
     import contextlib
-    import io
 
     from ..policies.oneshot.modeling_oneshot import OneShotPolicy  # noqa: F401 - registers the "oneshot" type
 
@@ -190,15 +188,13 @@ class EpisodeOutcome:
         part = video = None
         if self.bundle is None:
             return part, video
-        with tarfile.open(fileobj=io.BytesIO(self.bundle), mode="r:") as tar:
-            with tempfile.TemporaryDirectory(dir=parts_dir) as tmp:
-                tar.extractall(tmp, filter="data")
-                if (Path(tmp) / PART_DIR).is_dir():
-                    part = parts_dir / f"episode_{self.metrics.index:05d}"
-                    (Path(tmp) / PART_DIR).rename(part)
-                if self.video:
-                    video = videos_dir / self.video
-                    (Path(tmp) / self.video).rename(video)
+        with unpacked(self.bundle, parts_dir) as tmp:
+            if (tmp / PART_DIR).is_dir():
+                part = parts_dir / f"episode_{self.metrics.index:05d}"
+                (tmp / PART_DIR).rename(part)
+            if self.video:
+                video = videos_dir / self.video
+                (tmp / self.video).rename(video)
         return part, video
 
 
@@ -206,24 +202,12 @@ def describe_job(job: EpisodeJob) -> str:
     return f"episode {job.plan.index} (seed {job.plan.seed}, {job.plan.n_balls} balls)"
 
 
-def _bundle(folder: Path) -> bytes | None:
-    """The files under `folder` as one uncompressed tar (videos and PNGs are compressed already)."""
-    entries = sorted(folder.iterdir())
-    if not entries:
-        return None
-    buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:") as tar:
-        for entry in entries:
-            tar.add(entry, arcname=entry.name)
-    return buf.getvalue()
-
-
 def run_episode_job(job: EpisodeJob) -> EpisodeOutcome:
     """The runner's job function: the episode in a temporary folder of the worker's, its files returned as bytes."""
     scratch = Path(tempfile.mkdtemp(prefix="oneshot-episode-"))
     try:
         outcome = run_episode(job.plan, job.setup, scratch)
-        outcome.bundle = _bundle(scratch)
+        outcome.bundle = pack_folder(scratch)
         return outcome
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

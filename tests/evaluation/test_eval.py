@@ -197,8 +197,8 @@ def test_video_and_plot(scripted_runs):
     assert result.info["video_paths"] == [str(videos[0].resolve())]
     with av.open(str(videos[0])) as container:
         frames = [f for f in container.decode(video=0)]
-        assert container.streams.video[0].average_rate == 30
-    assert len(frames) == SCRIPTED_STEPS + 1 and frames[0].width == SMALL_WIDTH
+        assert container.streams.video[0].average_rate == 30 / 2  # the camera's rate: camera_every 2 of 30 Hz
+    assert len(frames) == SCRIPTED_STEPS // 2 + 1 and frames[0].width == SMALL_WIDTH  # a frame per camera frame
     png = (result.out / "metrics.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert not [p for p in result.out.parent.iterdir() if p.name.startswith(".")]  # no staging left
