@@ -93,15 +93,21 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
+def one_line_reason(exc: BaseException) -> str:
+    """Why a job failed, in one line: a user's problem (`OneShotError`) in its own words, anything else (a bug)
+    with its type and the place it was raised."""
+    if isinstance(exc, OneShotError):
+        return " ".join(str(exc).split()) or type(exc).__name__
+    where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    at = f" (at {os.path.basename(where.filename)}:{where.lineno})" if where else ""
+    return _one_line(exc) + at
+
+
 def _call(fn: Callable[[Any], Any], job: Any, index: int) -> _Outcome:
     try:
         return _Outcome(index, True, fn(job))
-    except OneShotError as exc:  # the user's problem: its own one-line message
-        return _Outcome(index, False, " ".join(str(exc).split()))
-    except Exception as exc:  # noqa: BLE001 - a bug in a job: keep where it happened
-        where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
-        at = f" (at {os.path.basename(where.filename)}:{where.lineno})" if where else ""
-        return _Outcome(index, False, _one_line(exc) + at)
+    except Exception as exc:  # noqa: BLE001 - sorted into the user's problems and bugs by one_line_reason
+        return _Outcome(index, False, one_line_reason(exc))
 
 
 # ---------------------------------------------------------------- the process backend

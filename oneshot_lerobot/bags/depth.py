@@ -13,13 +13,11 @@ accumulates an exact histogram of millimetres while converting, and `write_depth
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 UINT16_VALUES = 1 << 16
-STATS_FILE = "meta/stats.json"
 STATS_STRIDE = 4  # every 4th pixel of every 4th row: 1/16 of the pixels, ~20x cheaper than all of them
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 
@@ -90,10 +88,6 @@ class DepthHistogram:
 
 def write_depth_stats(root: Path, histograms: dict[str, DepthHistogram]) -> None:
     """Replace LeRobot's 8-bit statistics of each depth feature in `meta/stats.json` with exact mm ones."""
-    path = Path(root) / STATS_FILE
-    stats = json.loads(path.read_text()) if path.exists() else {}
-    for key, hist in histograms.items():
-        new = hist.stats()
-        old = stats.get(key, {})
-        stats[key] = {k: v for k, v in new.items() if not old or k in old or k in ("min", "max", "mean", "std", "count")}
-    path.write_text(json.dumps(stats, indent=4))
+    from ..dataset_io.writing import replace_feature_stats
+
+    replace_feature_stats(root, {key: hist.stats() for key, hist in histograms.items()})

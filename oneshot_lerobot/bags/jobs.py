@@ -18,13 +18,11 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import OneShotError
-from ..parallel import pack_folder, unpacked
+from ..parallel import one_line_reason, pack_folder, unpacked
 from .checks import BagCheck, check_bag, sha256_of
 from .clocks import BagClock
 from .recipe import Recipe
@@ -32,16 +30,6 @@ from .recipe import Recipe
 PART_DIR = "part"  # in a worker's scratch folder: its one-bag dataset (packed alone with parallel.pack_folder)
 SCRATCH_PREFIX = "oneshot-bag-"
 DRY_RUN_REPO_ID = "local/dry-run"
-
-
-def one_line_reason(exc: BaseException) -> str:
-    """Why a bag failed, in one line: a user's problem in its own words, anything else with its type and place."""
-    text = " ".join(str(exc).split())
-    if isinstance(exc, OneShotError):
-        return text or type(exc).__name__
-    where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
-    at = f" (at {os.path.basename(where.filename)}:{where.lineno})" if where else ""
-    return (f"{type(exc).__name__}: {text}" if text else type(exc).__name__) + at
 
 
 def describe_job(job: CheckJob | BagJob) -> str:

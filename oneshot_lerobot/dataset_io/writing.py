@@ -134,20 +134,24 @@ class ImageStats:
         return shaped
 
 
-def write_image_stats(root: str | Path, stats: Mapping[str, ImageStats]) -> None:
-    """Replace the entries of `stats`' features in `meta/stats.json` of the finalized dataset at `root` with
-    `ImageStats.stats()` (keeping only the statistic names LeRobot wrote there, plus the four basic ones)."""
+BASIC_STATS: Final = ("min", "max", "mean", "std", "count")
+
+
+def replace_feature_stats(root: str | Path, stats: Mapping[str, dict[str, Any]]) -> None:
+    """Replace the entries of `stats`' features in `meta/stats.json` of the finalized dataset at `root` (keeping
+    only the statistic names LeRobot wrote there, plus the basic ones), where LeRobot's own are wrong: the RGB std
+    below, and the 8-bit statistics of the lossless depth (`bags/depth.py`)."""
     path = Path(root) / STATS_FILE
     current = json.loads(path.read_text()) if path.exists() else {}
-    for key, image_stats in stats.items():
-        new = image_stats.stats()
-        if not new:
-            continue
+    for key, new in stats.items():
         old = current.get(key, {})
-        current[key] = {
-            k: v for k, v in new.items() if not old or k in old or k in ("min", "max", "mean", "std", "count")
-        }
+        current[key] = {k: v for k, v in new.items() if not old or k in old or k in BASIC_STATS}
     path.write_text(json.dumps(current, indent=4))
+
+
+def write_image_stats(root: str | Path, stats: Mapping[str, ImageStats]) -> None:
+    """`ImageStats.stats()` of each RGB feature into `meta/stats.json` (features with no frame are left alone)."""
+    replace_feature_stats(root, {key: s for key, s in ((k, v.stats()) for k, v in stats.items()) if s})
 
 
 # ------------------------------------------------------------------------------------------------ the dataset card
