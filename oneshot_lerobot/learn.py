@@ -81,6 +81,7 @@ class LearnResult:
     skills: list[str]
     truth: list[str] | None
     report: dict
+    truth_carried_kg: float | None = None  # the twin's ground truth of what the person moved, where known
 
     def lines(self) -> list[str]:
         out = [f"policy folder: {self.out}", "skill sequence (inferred):    " + " -> ".join(self.skills)]
@@ -94,6 +95,11 @@ class LearnResult:
                        f"frame F1 {r['frame_f1']:.3f}")
         out.append(f"classifier: decision tree, cross-validated accuracy {r['classifier']['cv_accuracy']:.3f} on "
                    f"{r['classifier']['n_examples']} a priori examples")
+        carried = (r.get("demo_goal") or {}).get("carried")
+        if carried:
+            out.append(f"demonstrated quantity (s*, from the depth after the pour): {carried['grains']:.1f} grains = "
+                       f"{1000 * carried['mass_kg']:.1f} g" + ("" if self.truth_carried_kg is None else
+                       f" (truth {1000 * self.truth_carried_kg:.1f} g)"))
         out.append(f"timeline plot: {self.out / pf.TIMELINE_FILE}")
         return out
 
@@ -156,7 +162,10 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
     if tracked is not None:
         report["tracking"] = tracked.summary() if hasattr(tracked, "summary") else {}
     sequence = inference.sequence(episode, task=ep.conversion.get("task"), pose_source=poses)
-    camera = _camera(ep).to_dict()
+    camera_model = _camera(ep)
+    camera = camera_model.to_dict()
+    goal = demo_goal(Path(dataset), episode, camera_model, db, containers)
+    report["demo_goal"] = goal
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.write_skill_sequence(staging, sequence)
@@ -166,6 +175,7 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
         (staging / pf.CLASSIFIER_TEXT_FILE).write_text(classifier.describe())
         shutil.copy(objects_path, staging / pf.OBJECTS_FILE)
         pf.write_camera(staging, camera)
+        pf.write_demo_goal(staging, goal)
         if tracked is not None and hasattr(tracked, "save"):
             tracked.save(staging / pf.TRACKING_DIR)
         report["seconds"] = round(time.perf_counter() - t0, 2)
@@ -176,6 +186,28 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
                       if phases else None)
         _write_lerobot_files(staging)
     return LearnResult(out, inference.skills, truth, report)
+
+
+def demo_goal(dataset: Path, episode: int, camera, db, containers: dict[str, np.ndarray]) -> dict[str, Any]:
+    """What the robot saw the person carry into the target (s* of self-evaluation) and the bed's surface height in
+    the source, from the demonstration's depth (`perception.quantity`); each None, with the reason, where the
+    depth cannot tell (e.g. a container never seen)."""
+    from .perception.quantity import QuantityError, bed_surface_height, demo_depth_frames, estimate_carried
+
+    goal: dict[str, Any] = {"carried": None, "bed_surface_m": None, "notes": []}
+    frames = demo_depth_frames(dataset, episode)
+    for role, key in (("target", "carried"), ("source", "bed_surface_m")):
+        if role not in containers or role not in db:
+            goal["notes"].append(f"no {role} container in the object database: {key} unknown")
+            continue
+        try:
+            if key == "carried":
+                goal[key] = estimate_carried(frames, camera, containers[role], db[role].dimensions).to_json()
+            else:
+                goal[key] = round(bed_surface_height(frames, camera, containers[role], db[role].dimensions), 5)
+        except QuantityError as exc:
+            goal["notes"].append(f"{key}: {exc}")
+    return goal
 
 
 def _write_lerobot_files(folder: Path) -> None:

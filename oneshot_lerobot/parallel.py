@@ -333,3 +333,53 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], runner: RunnerConfig | Non
     finally:
         bar.close()
     return [results[i] for i in range(len(jobs))]
+
+
+class JobSession:
+    """Workers kept alive across several `run` calls: for learners whose next jobs depend on the last results
+    (self-evaluation's batches of trials), so each batch does not pay for starting processes and compiling the twin
+    again. Same contract as `run_jobs` (results in job order, the first failure stops everything). Use as a context
+    manager; the workers stop at its end."""
+
+    def __init__(self, fn: Callable[[J], R], runner: RunnerConfig | None = None, *,
+                 describe: Callable[[J], str] = lambda job: repr(job), init: Callable[[], None] | None = None,
+                 max_jobs: int | None = None) -> None:
+        self.fn, self.init, self.describe = fn, init, describe
+        self.runner = runner or RunnerConfig()
+        self.workers = self.runner.workers if max_jobs is None else max(1, min(self.runner.workers, max_jobs))
+        self._backend: _ProcessBackend | _RayBackend | None = None
+        self._initialized = False
+
+    def __enter__(self) -> JobSession:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._backend is not None:
+            self._backend.close(graceful=exc_type is None)
+            self._backend = None
+
+    def run(self, jobs: Sequence[J]) -> list[R]:
+        for job in jobs:
+            if not is_dataclass(job):
+                raise TypeError(f"JobSession.run: jobs are dataclasses, got {type(job).__name__}")
+        results: dict[int, Any] = {}
+
+        def done(outcome: _Outcome) -> None:
+            if not outcome.ok:
+                raise JobFailed(self.describe(jobs[outcome.index]), outcome.value)
+            results[outcome.index] = outcome.value
+
+        if not jobs:
+            return []
+        if self.runner.backend == "process" and self.workers == 1:
+            if self.init is not None and not self._initialized:
+                self.init()
+                self._initialized = True
+            for i, job in enumerate(jobs):
+                done(_call(self.fn, job, i))
+        else:
+            if self._backend is None:
+                self._backend = (_ProcessBackend(self.fn, self.init, self.workers) if self.runner.backend == "process"
+                                 else _RayBackend(self.fn, self.init, self.workers, self.runner.ray_address))
+            self._backend.run(jobs, done, self.describe)
+        return [results[i] for i in range(len(jobs))]

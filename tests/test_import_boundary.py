@@ -20,7 +20,7 @@ from tests.conftest import REPO_ROOT
 
 PACKAGE = "oneshot_lerobot"
 PACKAGE_DIR = Path(oneshot_lerobot.__file__).resolve().parent
-ROBOT_SIDE = ("perception", "pik", "skills", "policies", "learn", "geometry", "constants", "rft")
+ROBOT_SIDE = ("perception", "pik", "skills", "policies", "learn", "learning", "geometry", "constants", "rft")
 TWIN = f"{PACKAGE}.twin"
 ENV_SETTERS = ("setdefault", "update", "putenv", "__setitem__")  # ways code writes os.environ
 

@@ -67,6 +67,7 @@ class TrialJob:
     max_steps: int = DEFAULT_TRIAL_STEPS  # the episode's step limit, counted from the episode's start
     mode: str | None = None  # the policy config's mode where None
     trace: bool = False  # keep every step (skill, action, state, masses) in TrialResult.trace
+    weigh_s: float = 0.0  # after stop_skill, hold the tool still this long and weigh it (TrialResult.weighed_kg)
 
 
 @dataclass
@@ -97,6 +98,7 @@ class TrialResult:
     captured: bytes | None = None
     video: bytes | None = None
     trace: list[dict[str, Any]] | None = None
+    weighed_kg: float | None = None  # the F/T payload held still after stop_skill (job.weigh_s > 0)
     wall_s: float = 0.0  # not part of the result's identity
 
 
@@ -225,6 +227,9 @@ def run_trial(job: TrialJob) -> TrialResult:
                 break
             if stop_index is not None and runtime.index > stop_index:
                 break
+        weighed = None
+        if job.weigh_s > 0 and not (terminated or truncated):
+            weighed, obs, info = _weigh(env, runtime, obs, info, job.weigh_s)
         if video is not None:
             video.close()
             video_bytes = video.path.read_bytes() if video.frames else None
@@ -245,7 +250,8 @@ def run_trial(job: TrialJob) -> TrialResult:
             sim_time_s=(twin._steps - first_step) / CONTROL_RATE,
             terminated=bool(terminated), truncated=bool(truncated),
             success=bool(final.get("is_success", False)), renders=twin.sim.renders - renders0,
-            frames_seen=runtime.frames_seen - seen0, captured=captured, video=video_bytes, trace=trace)
+            frames_seen=runtime.frames_seen - seen0, captured=captured, video=video_bytes, trace=trace,
+            weighed_kg=weighed)
     finally:
         if video is not None:
             video.close()
@@ -256,6 +262,30 @@ def run_trial(job: TrialJob) -> TrialResult:
             shutil.rmtree(scratch, ignore_errors=True)
     result.wall_s = time.perf_counter() - t0
     return result
+
+
+WEIGH_READ_SHARE = 0.5  # the last half of the hold is read: the F/T filter has settled by then
+
+
+def _weigh(env, runtime, obs, info, hold_s: float):
+    """Hold the tool where the runtime last put it for `hold_s` and read its payload as the F/T filter settles:
+    the median over the last WEIGH_READ_SHARE of the hold (kg). What a robot does to weigh what it carries (DESIGN.md
+    section 9: read the payload only while still)."""
+    from ..skills.runtime import _action
+    from ..skills.world import RobotState
+
+    pos, quat = runtime.hold_pose
+    action = _action(pos, quat, np.zeros(6))
+    steps = max(int(round(hold_s * CONTROL_RATE)), 2)
+    readings = []
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(action)
+        runtime.payload.update(RobotState.from_vector(obs["agent_pos"]))
+        readings.append(runtime.payload.mass)
+        if terminated or truncated:
+            break
+    tail = readings[int(len(readings) * (1 - WEIGH_READ_SHARE)):] or readings
+    return float(np.median(tail)), obs, info
 
 
 def run_trials(jobs: Sequence[TrialJob], runner: RunnerConfig | None = None, *, progress: bool = False,

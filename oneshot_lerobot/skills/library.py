@@ -39,7 +39,7 @@ from ..geometry import (
     yaw_pitch_quat,
 )
 from .poses import sample, smooth_trajectory
-from .spec import SkillSpec
+from .spec import SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
 GOAL, TIMEOUT = "goal", "timeout"
@@ -112,6 +112,7 @@ class Skill:
         self.reason = ""
         self.t = 0.0
         self.t_start = self.t_end = None
+        self.waypoint_work: np.ndarray | None = None  # J of F/T work per waypoint (skills tuned per waypoint)
 
     # ------------------------------------------------------------------ set-up
     def time_scale(self, gains: SkillGains) -> float:
@@ -338,6 +339,17 @@ class Scoop(Skill):
         if not np.any(offsets):
             return pos, quats
         return pos, pitch_along(quats, offsets)
+
+    def start(self, ctx, state, clock) -> None:
+        super().start(ctx, state, clock)
+        self.waypoint_work = np.zeros(len(self.spec.tunables.get("orientation_offsets", ())) or SCOOP_WAYPOINTS)
+
+    def current_waypoint(self, ctx) -> int:
+        """The waypoint (of K spread evenly along the path) nearest to where the drag is now: the F/T work of each
+        step is booked to it, the per-waypoint effort self-evaluation's Q-learning is rewarded with."""
+        k = len(self.waypoint_work) if self.waypoint_work is not None else SCOOP_WAYPOINTS
+        share = self.progress(ctx, None) / max(len(self.path_pos) - 1, 1)
+        return int(round(share * (k - 1)))
 
     def wrench(self, ctx, state, desired) -> np.ndarray:
         u = self.progress(ctx, state)

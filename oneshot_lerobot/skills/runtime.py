@@ -232,7 +232,11 @@ class SkillRuntime:
     def _add_effort(self, state: RobotState) -> None:
         """The wrist-measured work of the external force over the last step, booked to the skill running."""
         if self._last_pos is not None and 0 <= self.index < len(self.skills):
-            self.effort_log[self.index] += abs(float(self.payload.contact_force @ (state.pos - self._last_pos)))
+            work = abs(float(self.payload.contact_force @ (state.pos - self._last_pos)))
+            self.effort_log[self.index] += work
+            skill = self.skills[self.index]
+            if skill.waypoint_work is not None:
+                skill.waypoint_work[skill.current_waypoint(self.ctx)] += work
         self._last_pos = state.pos.copy()
 
     def _perceive(self, state: RobotState, rgb, depth_mm) -> np.ndarray:
@@ -276,6 +280,8 @@ class SkillRuntime:
                            "t_start_s": None if s.t_start is None else round(s.t_start, 3),
                            "t_end_s": None if s.t_end is None else round(s.t_end, 3),
                            "ft_work_j": round(self.effort_log[i], 5)})
+            if s.waypoint_work is not None:
+                skills[-1]["ft_work_per_waypoint_j"] = [round(float(w), 6) for w in s.waypoint_work]
         for entry, (name, mass) in zip([e for e in skills if e["outcome"] not in ("running", "pending")], self.payload_log):
             entry["payload_kg_end"] = round(mass, 5)
         return {"mode": self.mode, "skills": skills, "ft_estimate": self._ft_estimate(),

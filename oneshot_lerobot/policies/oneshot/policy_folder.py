@@ -59,16 +59,20 @@ LEARN_REPORT_FILE = "learn_report.json"
 TIMELINE_FILE = "timeline.png"
 OBJECTS_FILE = "objects.yaml"  # a copy of the object database `learn` used
 CAMERA_FILE = "camera.json"  # the demo camera's intrinsics and extrinsics: the policy perceives with the same model
+DEMO_GOAL_FILE = "demo_goal.json"  # what the robot saw the person carry (s* of self-evaluation), the bed's surface
+SELFEVAL_REPORT_FILE = "self_eval_report.json"  # what a self-evaluation did (oneshot self-eval)
 TRACKING_DIR = "tracking"
 QTABLES_DIR = "qtables"
+SELFEVAL_DIR = "selfeval"  # a self-evaluated policy's trial dataset (selfeval/rollouts) and plots
 CONFIG_FILE = "config.json"  # huggingface_hub.constants.CONFIG_NAME
 WEIGHTS_FILE = "model.safetensors"  # huggingface_hub.constants.SAFETENSORS_SINGLE_FILE
 PREPROCESSOR_NAME = "policy_preprocessor"  # lerobot.utils.constants.POLICY_PREPROCESSOR_DEFAULT_NAME
 POSTPROCESSOR_NAME = "policy_postprocessor"  # lerobot.utils.constants.POLICY_POSTPROCESSOR_DEFAULT_NAME
 
 RUNTIME_FILES = (SKILL_SEQUENCE_FILE, OBJECTS_FILE, CAMERA_FILE, TRACKED_POSES_FILE)  # required: the runtime reads them
-OPTIONAL_FILES = (CLASSIFIER_FILE, CLASSIFIER_TEXT_FILE, LEARN_REPORT_FILE, TIMELINE_FILE)
-SKILL_FOLDERS = (TRACKING_DIR, QTABLES_DIR)
+OPTIONAL_FILES = (CLASSIFIER_FILE, CLASSIFIER_TEXT_FILE, LEARN_REPORT_FILE, TIMELINE_FILE, DEMO_GOAL_FILE,
+                  SELFEVAL_REPORT_FILE)
+SKILL_FOLDERS = (TRACKING_DIR, QTABLES_DIR, SELFEVAL_DIR)
 LEROBOT_FILES = (CONFIG_FILE, WEIGHTS_FILE)
 PROCESSOR_PREFIXES = (PREPROCESSOR_NAME, POSTPROCESSOR_NAME)
 
@@ -206,6 +210,25 @@ def write_skill_sequence(folder: Path, sequence: SkillSequence) -> Path:
     path = Path(folder) / SKILL_SEQUENCE_FILE
     path.write_text(json.dumps(sequence.to_json(), indent=1))
     return path
+
+
+def write_demo_goal(folder: Path, goal: dict) -> Path:
+    """demo_goal.json: the demonstrated quantity as the robot perceived it (`carried`: grains, mass_kg, how) and
+    the bed's surface height over the source container's floor (`bed_surface_m`)."""
+    path = Path(folder) / DEMO_GOAL_FILE
+    path.write_text(json.dumps(goal, indent=1, allow_nan=False))
+    return path
+
+
+def read_demo_goal(folder: Path) -> dict | None:
+    """demo_goal.json, or None for a folder learned before it existed."""
+    path = Path(folder) / DEMO_GOAL_FILE
+    if not path.is_file():
+        return None
+    goal = _read_json(path)
+    if not isinstance(goal, dict):
+        raise PolicyFolderError(f"{path}: expected a JSON object (the demonstrated goal), got {type(goal).__name__}")
+    return goal
 
 
 def read_camera(folder: Path) -> dict:
@@ -647,14 +670,14 @@ __all__ = [
     "CAMERA_FILE", "CLASSIFIER_FILE", "CLASSIFIER_TEXT_FILE", "CONFIG_FILE", "FORMAT_VERSION", "LEARN_REPORT_FILE",
     "LEROBOT_FILES", "OBJECTS_FILE", "OPTIONAL_FILES", "POSTPROCESSOR_NAME", "PREPROCESSOR_NAME",
     "PROCESSOR_PREFIXES", "QTABLES_DIR", "QTABLE_FORMAT", "RELEARN", "RUNTIME_FILES", "SKILL_FOLDERS",
-    "SKILL_SEQUENCE_FILE", "SKILL_SEQUENCE_FORMAT", "TIMELINE_FILE", "TRACKED_POSES_FILE", "TRACKING_DIR",
+    "SKILL_SEQUENCE_FILE", "SKILL_SEQUENCE_FORMAT", "DEMO_GOAL_FILE", "SELFEVAL_DIR", "SELFEVAL_REPORT_FILE", "TIMELINE_FILE", "TRACKED_POSES_FILE", "TRACKING_DIR",
     "WEIGHTS_FILE",
     # errors
     "PolicyFolderError", "QTableIntegrityError", "QTableMismatchError",
     # the folder
     "RuntimeFiles", "check_format_version", "check_policy_folder", "copy_policy_files", "demo_tool_poses",
     "folder_entries", "has_preprocessor", "missing_files", "policy_mode", "read_camera", "read_policy_config",
-    "read_runtime_files", "read_skill_sequence", "read_skill_sequence_json", "read_tracked_poses",
+    "read_demo_goal", "read_runtime_files", "read_skill_sequence", "write_demo_goal", "read_skill_sequence_json", "read_tracked_poses",
     "resolve_policy_folder", "skill_names", "tracked_objects", "write_camera", "write_skill_sequence",
     "write_tracked_poses",
     # Q-tables

@@ -1,0 +1,1 @@
+"""Learning from trials on the robot (self-evaluation's Q-learning): robot-side, measurements only."""

@@ -1,0 +1,217 @@
+"""Self-evaluation's Q-learning of the scoop's orientation along its path (paper sections III-D and IV-A).
+
+The MDP, exactly as implemented (the README's "Self-evaluation" section says the same):
+
+- **decisions**: the scoop's drag sampled into K waypoints (`skills.spec.SCOOP_WAYPOINTS`, spread evenly over
+  the path); at waypoint k the robot picks a pitch change a_k from PITCH_ACTIONS (rad, nose down positive, about
+  the tool's y axis) around a base profile b: the least-resistance path of RFT (`--bootstrap rft`) or the
+  demonstration (`--bootstrap none`, b = 0). The scoop then runs offsets clip(b_k + a_k, +-SCOOP_OFFSET_LIMIT).
+- **state**: s_k = (k, delta) with delta = 1 when s* is reached. During the drag delta = 0 (the wrist can weigh
+  the scoop only once it is out of the bed and still), so the decision states are the K waypoints and the table
+  is Q[k, a] (K x |A|); after the last waypoint the episode ends in the terminal state delta' in {0, 1}, measured
+  by weighing: the F/T payload, held still after the retract, at least s* minus one grain (s* is what the robot saw
+  the person carry, `perception.quantity`). Terminal states have value 0.
+- **reward**: r_k = -W_k / EFFORT_SCALE_J, W_k the resistance work the wrist F/T measures while the drag is
+  nearest waypoint k (sum |F_ext . dx|, `SkillRuntime`); the last step adds c1 delta' - c2 (1 - delta') with
+  c2 > c1 > 0 and - JOINT_WEIGHT * (joint work of the trial) / JOINT_SCALE_J (the arm's sum |tau . qdot| dt).
+- **update**: the paper's Q(s, a) <- Q(s, a) + alpha [r + gamma max_a' Q(s', a') - Q(s, a)], applied per trial
+  from the last waypoint back to the first (the terminal reward reaches the first waypoint in one trial).
+- **exploration**: epsilon-greedy per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
+  greedy ties go to the smallest |a| (the base profile first). Q starts at 0: above every return a trial can get,
+  so each untried change is tried once before the table settles.
+- trials run in batches of `batch` that choose with the same table (they run in parallel), updated in trial order;
+  trial t draws its exploration from the generator seeded (seed, t). The table is therefore a function of the
+  settings, the seed and the measured outcomes alone: `replay` rebuilds it from the stored trial records.
+
+Plain numpy; the robot's own measurements only (F/T, joints), never the simulator's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..skills.spec import SCOOP_OFFSET_LIMIT, SCOOP_WAYPOINTS
+
+PITCH_ACTIONS = (-0.2, -0.1, 0.0, 0.1, 0.2)  # rad around the base profile at a waypoint (nose down positive)
+BOOTSTRAPS = ("rft", "none")
+EFFORT_SCALE_J = 0.5  # J: the F/T work that costs one unit of reward (about one drag's work through the bed)
+JOINT_SCALE_J = 100.0  # J: joint work of a trial that costs JOINT_WEIGHT units
+SELFEVAL_FORMAT = "oneshot-lerobot self-evaluation v1"
+
+
+@dataclass(frozen=True)
+class QSettings:
+    """The hyper-parameters, fixed before any trial (stored with the table)."""
+
+    waypoints: int = SCOOP_WAYPOINTS
+    actions: tuple[float, ...] = PITCH_ACTIONS
+    alpha: float = 0.5  # learning rate
+    gamma: float = 0.95  # discount between waypoints
+    epsilon0: float = 0.3
+    epsilon_decay: float = 0.9  # per trial
+    epsilon_min: float = 0.02
+    c1: float = 1.0  # terminal reward when s* is reached
+    c2: float = 3.0  # terminal penalty when it is not (c2 > c1 > 0)
+    effort_scale_j: float = EFFORT_SCALE_J
+    joint_weight: float = 0.1
+    joint_scale_j: float = JOINT_SCALE_J
+    batch: int = 2  # trials choosing with the same table (run in parallel)
+
+    def __post_init__(self) -> None:
+        if not self.c2 > self.c1 > 0:
+            raise ValueError(f"rewards need c2 > c1 > 0, got c1={self.c1}, c2={self.c2}")
+        if self.waypoints < 1 or self.batch < 1 or not self.actions:
+            raise ValueError("waypoints, batch and the action set must be positive")
+        object.__setattr__(self, "actions", tuple(float(a) for a in self.actions))
+
+    def epsilon(self, trial: int) -> float:
+        return max(self.epsilon_min, self.epsilon0 * self.epsilon_decay ** trial)
+
+    def to_json(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["actions"] = list(self.actions)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> QSettings:
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: (tuple(v) if k == "actions" else v) for k, v in d.items() if k in known})
+
+
+@dataclass(frozen=True)
+class TrialRecord:
+    """What the learner needs from one trial, all measured by the robot: the action indices chosen at the
+    waypoints, the F/T work per waypoint (J), the payload weighed after the retract (kg) and the joint work (J)."""
+
+    trial: int
+    actions: tuple[int, ...]
+    waypoint_work_j: tuple[float, ...]
+    weighed_kg: float
+    joint_work_j: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"trial": self.trial, "actions": list(self.actions), "waypoint_work_j": list(self.waypoint_work_j),
+                "weighed_kg": self.weighed_kg, "joint_work_j": self.joint_work_j}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TrialRecord:
+        return cls(int(d["trial"]), tuple(int(a) for a in d["actions"]),
+                   tuple(float(w) for w in d["waypoint_work_j"]), float(d["weighed_kg"]), float(d["joint_work_j"]))
+
+
+class ScoopQLearner:
+    """Q[k, a] over the scoop's K waypoints and the pitch changes around `base` (K offsets, rad)."""
+
+    def __init__(self, settings: QSettings, base: Sequence[float], goal_kg: float, grain_kg: float,
+                 seed: int = 0) -> None:
+        base = np.asarray(base, dtype=float)
+        if base.shape != (settings.waypoints,):
+            raise ValueError(f"base profile of {base.shape} for {settings.waypoints} waypoints")
+        self.settings = settings
+        self.base = base
+        self.goal_kg = float(goal_kg)
+        self.grain_kg = float(grain_kg)
+        self.seed = int(seed)
+        self.q = np.zeros((settings.waypoints, len(settings.actions)))
+        self.visits = np.zeros_like(self.q, dtype=int)
+        # greedy ties go to the smallest change: a stable sort of the actions by |a|
+        self._preference = np.argsort(np.abs(np.asarray(settings.actions)), kind="stable")
+
+    # ------------------------------------------------------------------ acting
+    def greedy(self) -> np.ndarray:
+        """The greedy action index at each waypoint (ties: the smallest |a|)."""
+        out = np.empty(self.settings.waypoints, dtype=int)
+        for k in range(self.settings.waypoints):
+            row = self.q[k, self._preference]
+            out[k] = self._preference[int(np.argmax(row))]
+        return out
+
+    def choose(self, trial: int) -> np.ndarray:
+        """The action indices of trial `trial` (epsilon-greedy per waypoint, its own generator)."""
+        rng = np.random.default_rng([self.seed, trial])
+        actions = self.greedy()
+        eps = self.settings.epsilon(trial)
+        explore = rng.random(self.settings.waypoints) < eps
+        random_actions = rng.integers(0, len(self.settings.actions), self.settings.waypoints)
+        return np.where(explore, random_actions, actions)
+
+    def offsets(self, actions: Sequence[int]) -> tuple[float, ...]:
+        """The scoop's `orientation_offsets` for these action indices."""
+        delta = np.asarray(self.settings.actions)[np.asarray(actions, dtype=int)]
+        return tuple(float(v) for v in np.clip(self.base + delta, -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT))
+
+    def greedy_offsets(self) -> tuple[float, ...]:
+        return self.offsets(self.greedy())
+
+    # ------------------------------------------------------------------ learning
+    def reached(self, record: TrialRecord) -> bool:
+        """delta': the weighed payload is at least s* minus one grain."""
+        return record.weighed_kg >= self.goal_kg - self.grain_kg
+
+    def rewards(self, record: TrialRecord) -> np.ndarray:
+        s = self.settings
+        r = -np.asarray(record.waypoint_work_j, dtype=float) / s.effort_scale_j
+        r[-1] += s.c1 if self.reached(record) else -s.c2
+        r[-1] -= s.joint_weight * record.joint_work_j / s.joint_scale_j
+        return r
+
+    def update(self, record: TrialRecord) -> np.ndarray:
+        """The Q update for one trial, last waypoint first. Returns the per-waypoint rewards."""
+        s = self.settings
+        if len(record.actions) != s.waypoints or len(record.waypoint_work_j) != s.waypoints:
+            raise ValueError(f"trial {record.trial}: {len(record.actions)} actions and "
+                             f"{len(record.waypoint_work_j)} works for {s.waypoints} waypoints")
+        r = self.rewards(record)
+        for k in reversed(range(s.waypoints)):
+            a = record.actions[k]
+            future = 0.0 if k == s.waypoints - 1 else s.gamma * float(self.q[k + 1].max())
+            self.q[k, a] += s.alpha * (r[k] + future - self.q[k, a])
+            self.visits[k, a] += 1
+        return r
+
+    def batches(self, trials: int) -> list[range]:
+        b = self.settings.batch
+        return [range(i, min(i + b, trials)) for i in range(0, trials, b)]
+
+
+def replay(settings: QSettings, base: Sequence[float], goal_kg: float, grain_kg: float, seed: int,
+           records: Sequence[TrialRecord]) -> ScoopQLearner:
+    """The learner rebuilt from stored trial records alone (offline self-evaluation), checking that each trial's
+    actions are the ones the learner would have chosen (so the records belong to this run's settings and seed)."""
+    learner = ScoopQLearner(settings, base, goal_kg, grain_kg, seed)
+    records = sorted(records, key=lambda r: r.trial)
+    if [r.trial for r in records] != list(range(len(records))):
+        raise ValueError("the trial records are not trials 0..n-1 of one run")
+    for batch in learner.batches(len(records)):
+        chosen = {t: learner.choose(t) for t in batch}
+        for t in batch:
+            if tuple(int(a) for a in chosen[t]) != records[t].actions:
+                raise ValueError(f"trial {t}'s stored actions are not the ones this run's settings and seed choose")
+        for t in batch:
+            learner.update(records[t])
+    return learner
+
+
+def converged_trial(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float], *, window: int = 5,
+                    tolerance: float = 0.05) -> int:
+    """The first trial (1-based count of trials run) after which the greedy actions never change again and the
+    effort's running median (over `window` trials) stays within `tolerance` of its final value."""
+    n = len(greedy_history)
+    if n == 0:
+        return 0
+    stable_from = n - 1
+    while stable_from > 0 and tuple(greedy_history[stable_from - 1]) == tuple(greedy_history[-1]):
+        stable_from -= 1
+    efforts = np.asarray(efforts, dtype=float)
+    running = np.array([np.median(efforts[max(0, i - window + 1): i + 1]) for i in range(len(efforts))])
+    final = running[-1] if len(running) else 0.0
+    within = np.abs(running - final) <= tolerance * max(abs(final), 1e-12)
+    effort_from = len(within) - 1
+    while effort_from > 0 and within[effort_from - 1]:
+        effort_from -= 1
+    return max(stable_from, effort_from) + 1
