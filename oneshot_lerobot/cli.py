@@ -19,9 +19,10 @@ BAG_FORMATS = ("ros1", "mcap", "sqlite3")
 DEMO_EVAL_SUITE = DEFAULT_SUITE
 DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short enough for one command
 DEMO_EVAL_VIDEOS = 2
+DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
-OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "demo")
+OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "demo")
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -205,6 +206,37 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_self_eval(args: argparse.Namespace) -> int:
+    from .evaluation.selfeval import rebuild_offline, self_evaluate
+    from .parallel import RunnerConfig, default_workers
+
+    if args.offline:
+        if not args.rollouts:
+            raise UserError("--offline rebuilds the Q-table from stored trials: pass --rollouts DIR (a selfeval/rollouts "
+                            "folder `oneshot self-eval` wrote)")
+        result = rebuild_offline(Path(args.rollouts), Path(args.out), policy=args.policy, overwrite=args.overwrite)
+        print(f"rebuilt offline from {result.report['rollouts']} ({result.report['trials']} trials, no simulator): "
+              f"greedy offsets {[round(v, 3) for v in result.report['greedy_offsets']]} rad")
+        print(f"policy folder: {result.out} (Q-table {result.out / 'qtables' / (result.report['qtable'] + '.json')})")
+        return 0
+    if args.rollouts:
+        raise UserError("--rollouts is read only with --offline (an online run writes its own trial dataset)")
+    if not args.policy:
+        raise UserError("--policy is required (the policy folder to self-evaluate, e.g. out/demo/policy)")
+    if args.trials < 1:
+        raise UserError(f"--trials {args.trials}: self-evaluation needs at least 1 trial")
+    runner = RunnerConfig(args.backend, args.workers or default_workers(), args.ray_address)
+    from .evaluation.suite import load_suite
+    from .resources import find
+
+    if args.seed < 0:
+        raise UserError(f"--seed {args.seed}: a seed is 0 or more")
+    result = self_evaluate(args.policy, Path(args.out), trials=args.trials, bootstrap=args.bootstrap, seed=args.seed,
+                           suite=load_suite(find(args.suite, SUITES)), runner=runner, overwrite=args.overwrite, progress=not args.quiet)
+    print("\n".join(result.lines()))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
     from .twin.recorder import record_demonstration
@@ -214,7 +246,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    steps = 5
+    steps = 6
     print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
@@ -242,19 +274,41 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .evaluation import evaluate
     from .evaluation.suite import load_suite
 
-    evaluation = out_dir / "eval"
+    carried = (learned.report.get("demo_goal") or {}).get("carried")
+    if carried:
+        print(f"the demonstration moved {summary.final_mass_g.get('target', float('nan')):.1f} g (ground truth); the "
+              f"robot saw {1000 * carried['mass_kg']:.1f} g arrive ({carried['grains']:.1f} balls)")
+
+    from .evaluation.selfeval import self_evaluate
+
+    tuned = out_dir / "policy_selfeval"
+    print(f"\n[5/{steps}] self-evaluating the scoop on the twin ({DEMO_SELFEVAL_TRIALS} trials, Q-learning "
+          f"bootstrapped by RFT) -> {tuned}")
+    selfeval = self_evaluate(policy, tuned, trials=DEMO_SELFEVAL_TRIALS, overwrite=args.overwrite,
+                             progress=not args.quiet)
+    print("\n".join(selfeval.lines()))
+
     suite = load_suite(DEMO_EVAL_SUITE).replace(episodes=args.eval_episodes)
-    print(f"\n[5/{steps}] evaluating the learned policy on {suite.episodes} randomized twin episodes "
-          f"({suite.describe()}) -> {evaluation}")
-    evaluated = evaluate(policy, evaluation, suite=suite, overwrite=args.overwrite, progress=not args.quiet,
-                         videos=min(DEMO_EVAL_VIDEOS, suite.episodes))
-    print("\n".join(evaluated.lines()))
-    agg = evaluated.info["aggregated"]
+    results = {}
+    for name, folder in (("untuned", policy), ("self-evaluated", tuned)):
+        evaluation = out_dir / ("eval" if name == "untuned" else "eval_selfeval")
+        print(f"\n[6/{steps}] evaluating the {name} policy on {suite.episodes} randomized twin episodes "
+              f"({suite.describe()}) -> {evaluation}")
+        results[name] = evaluate(folder, evaluation, suite=suite, overwrite=args.overwrite, progress=not args.quiet,
+                                 videos=min(DEMO_EVAL_VIDEOS, suite.episodes))
+        print("\n".join(results[name].lines()))
+    print("\nside by side (same episodes):")
+    for name, res in results.items():
+        agg = res.info["aggregated"]
+        print(f"  {name:15s} success {agg['pc_success']:5.1f}%  median {agg['median_transferred_g']:.1f} g "
+              f"transferred, {agg['median_spilled_g']:.1f} g spilled")
+    s = selfeval.report["summary"]
+    print(f"  scoop effort (F/T work, median of the first vs last {s['window']} trials): {s['first_ft_work_j']:.3f} "
+          f"-> {s['last_ft_work_j']:.3f} J")
     print(f"\ndone: bag     {bag.resolve()}\n      dataset {dataset.resolve()} "
           f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}"
-          f"\n      eval    {evaluation.resolve()}: success {agg['pc_success']:.0f}% of {agg['n_episodes']}, median "
-          f"{agg['median_transferred_g']:.1f} g transferred and {agg['median_spilled_g']:.1f} g spilled; videos in "
-          f"{evaluation.resolve() / 'videos'}, plot {evaluation.resolve() / 'metrics.png'}")
+          f"\n      tuned   {tuned.resolve()} (Q-table in qtables/, trials in selfeval/rollouts, plots in selfeval/)"
+          f"\n      eval    {(out_dir / 'eval').resolve()} and {(out_dir / 'eval_selfeval').resolve()}")
     return 0
 
 
@@ -366,6 +420,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
+
+    from .evaluation.selfeval import DEFAULT_TRIALS
+    from .learning.qlearning import BOOTSTRAPS
+
+    p = sub.add_parser("self-eval", help="tune the scoop's orientation by Q-learning on twin trials (RFT-bootstrapped)",
+                       description="Self-evaluation (paper section IV-A): trials of approach -> scoop -> retract on the "
+                                   "twin, containers and ball counts drawn per trial as in eval; at K waypoints of "
+                                   "the drag the robot picks a pitch change around the RFT least-resistance path "
+                                   "(or the demonstration's), is rewarded by reaching s* (what it saw the person "
+                                   "carry, weighed with the wrist F/T after the lift) and penalised by the effort "
+                                   "its F/T and joints measured. Writes --out: a policy folder whose scoop runs the "
+                                   "greedy profile, qtables/scoop_<class>.{npz,json}, selfeval/rollouts (a LeRobot "
+                                   "dataset, one episode per trial), plots and self_eval_report.json. With --offline "
+                                   "--rollouts DIR it rebuilds the table from stored trials alone.")
+    p.add_argument("--policy", default=None, help="policy folder to self-evaluate (from `oneshot learn`)")
+    p.add_argument("--out", required=True, help="new policy folder for the tuned policy")
+    p.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help=f"trials on the twin (default {DEFAULT_TRIALS})")
+    p.add_argument("--bootstrap", choices=BOOTSTRAPS, default="rft",
+                   help="rft: search around the RFT least-resistance path (default); none: around the demonstration")
+    p.add_argument("--seed", type=int, default=0, help="seeds exploration and the trials' episodes (default 0)")
+    p.add_argument("--suite", default="default", help="suite the trials draw containers and balls from (default)")
+    _add_runner_options(p, what="trials", default_workers="min(2, CPUs)")
+    p.add_argument("--offline", action="store_true", help="rebuild from --rollouts without the simulator")
+    p.add_argument("--rollouts", default=None, help="with --offline: a selfeval/rollouts dataset folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_self_eval)
 
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "

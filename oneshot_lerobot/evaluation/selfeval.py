@@ -28,7 +28,17 @@ import numpy as np
 
 from .. import __version__
 from .._util import json_default
-from ..constants import ACTION, ACTION_NAMES, CONTROL_RATE, DONE, OBS_STATE, REWARD, SKILL_INDEX, STATE_NAMES, SUCCESS
+from ..constants import (
+    ACTION,
+    ACTION_NAMES,
+    CONTROL_RATE,
+    DONE,
+    OBS_STATE,
+    REWARD,
+    SKILL_INDEX,
+    STATE_NAMES,
+    SUCCESS,
+)
 from ..errors import OneShotError
 from ..learning.qlearning import (
     BOOTSTRAPS,

@@ -1,0 +1,180 @@
+"""Self-evaluation over policies learned from several demonstrations: before vs after, beside the issue's goals.
+
+For each twin demo seed (default 0 101 202 303 404, drawn before any figure was looked at; the gains were tuned on
+seed 0 only): record the human demonstration, convert, learn (cached under --cache), then
+1. the demonstrated quantity as the robot perceived it (demo_goal.json) vs the truth (the recording's ground truth);
+2. `oneshot self-eval` (--trials, bootstrap rft), its wall time, and the trials to converge;
+3. with --compare-bootstrap, the same with --bootstrap none: trials to converge, rft / none;
+4. effort: the demonstration's orientation profile vs the learned one on the same --effort-trials trial seeds
+   (approach -> scoop -> retract, weighed): scoop F/T work and joint work over the trials where s* is met;
+5. eval on the default suite (--episodes each, same seeds) of the untuned and the tuned policy: success rate,
+   median grams moved / grams the demonstration moved.
+Every figure is printed beside its goal. Trials are full (not branched).
+
+Run:  .venv/bin/python benchmarks/selfeval.py [--seeds 0 101 202 303 404] [--trials 24] [--episodes 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("SVT_LOG", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+GOAL_SUCCESS_PC = 90.0
+GOAL_GRAMS_RATIO = 0.8
+GOAL_PERCEIVED_ERR_GRAINS = 1.0
+GOAL_EFFORT_SAVING = 0.20
+GOAL_BOOTSTRAP_RATIO = 0.5
+
+
+def policy_for(seed: int, cache: Path) -> tuple[Path, float]:
+    """The policy learned from demo seed `seed` (cached) and the grams the demonstration moved (ground truth)."""
+    from oneshot_lerobot.bags.convert import convert_bags
+    from oneshot_lerobot.cli import TWIN_RECIPE, _recipe_with_defs
+    from oneshot_lerobot.learn import learn
+    from oneshot_lerobot.twin.recorder import record_demonstration
+
+    root = cache / str(seed)
+    truth_file = root / "demo_truth.json"
+    if not (root / "policy" / "demo_goal.json").is_file() or not truth_file.is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        summary = record_demonstration(root / "demo.bag", "ros1", seed=seed, overwrite=True, progress=False)
+        convert_bags([root / "demo.bag"], _recipe_with_defs(str(TWIN_RECIPE), None), root / "dataset",
+                     overwrite=True, quiet=True)
+        learn(root / "dataset", root / "policy", overwrite=True, progress=False)
+        (root / "demo.bag").unlink()
+        truth_file.write_text(json.dumps({"target_g": summary.final_mass_g["target"]}))
+    return root / "policy", float(json.loads(truth_file.read_text())["target_g"])
+
+
+def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal_kg: float, grain_kg: float, runner):
+    """Scoop F/T work and joint work of each profile on the same trial seeds, over the trials meeting s*."""
+    import numpy as np
+
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.evaluation.trials import TrialJob, run_trials
+
+    suite = load_suite()
+    twin = nominal_twin(policy)
+    seeds = [900_000 + i for i in range(trials)]
+    out = {}
+    for name, offsets in offsets_by_name.items():
+        jobs = [TrialJob(str(policy), twin, seed=s, n_balls=suite.ball_count_for(s),
+                         container_shift_m=suite.container_shift_m, stop_skill="retract", weigh_s=0.6,
+                         tunables={"scoop": {"orientation_offsets": list(offsets)}}) for s in seeds]
+        results = run_trials(jobs, runner)
+        met = [r for r in results if (r.weighed_kg or 0) >= goal_kg - grain_kg]
+        scoop = [next(s for s in r.skills if s["skill"] == "scoop") for r in met]
+        out[name] = {"met": len(met), "of": len(results),
+                     "ft_work_j": float(np.median([s["ft_work_j"] for s in scoop])) if scoop else None,
+                     "joint_work_j": float(np.median([r.joint_work_j for r in met])) if met else None,
+                     "weighed_g": float(np.median([1000 * (r.weighed_kg or 0) for r in results]))}
+    return out
+
+
+def main() -> int:
+    import numpy as np
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 101, 202, 303, 404])
+    parser.add_argument("--trials", type=int, default=24)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--effort-trials", type=int, default=8)
+    parser.add_argument("--compare-bootstrap", action="store_true")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
+    args = parser.parse_args()
+
+    from oneshot_lerobot.evaluation import evaluate
+    from oneshot_lerobot.evaluation.selfeval import self_evaluate
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.parallel import RunnerConfig
+    from oneshot_lerobot.perception.quantity import DEFAULT_MEDIUM
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    cache = Path(args.cache)
+    runner = RunnerConfig(workers=args.workers)
+    suite = load_suite().replace(episodes=args.episodes)
+    grain = DEFAULT_MEDIUM.grain_mass_kg
+    rows = []
+    for seed in args.seeds:
+        t0 = time.perf_counter()
+        policy, truth_g = policy_for(seed, cache)
+        goal = pf.read_demo_goal(policy)["carried"]
+        perceived_g = 1000 * goal["mass_kg"]
+        tuned = cache / str(seed) / "tuned"
+        t1 = time.perf_counter()
+        se = self_evaluate(policy, tuned, trials=args.trials, bootstrap="rft", runner=runner, overwrite=True,
+                           progress=False)
+        se_wall = time.perf_counter() - t1
+        row = {"seed": seed, "demo_g": truth_g, "perceived_g": perceived_g,
+               "perceived_err_grains": abs(perceived_g - truth_g) / (1000 * grain), "selfeval_wall_s": se_wall,
+               "converged_rft": se.report["converged_trial"], "greedy": se.report["greedy_offsets"]}
+        if args.compare_bootstrap:
+            none = self_evaluate(policy, cache / str(seed) / "tuned_none", trials=args.trials, bootstrap="none",
+                                 runner=runner, overwrite=True, progress=False)
+            row["converged_none"] = none.report["converged_trial"]
+        probe = effort_probe(policy, {"demo": [0.0] * 5, "learned": se.report["greedy_offsets"]},
+                             args.effort_trials, goal["mass_kg"], grain, runner)
+        row["effort"] = probe
+        for name, folder in (("before", policy), ("after", tuned)):
+            res = evaluate(folder, cache / str(seed) / f"eval_{name}", suite=suite, workers=args.workers, videos=0,
+                           overwrite=True, progress=False, rollouts=False)
+            agg = res.info["aggregated"]
+            row[f"success_{name}"] = agg["pc_success"]
+            row[f"grams_{name}"] = agg["median_transferred_g"]
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+        e = probe
+        print(f"demo seed {seed}: demo moved {truth_g:.0f} g, perceived {perceived_g:.1f} g "
+              f"(err {row['perceived_err_grains']:.1f} grains); success {row['success_before']:.0f}% -> "
+              f"{row['success_after']:.0f}%; median moved {row['grams_before']:.0f} -> {row['grams_after']:.0f} g; "
+              f"s* met demo {e['demo']['met']}/{e['demo']['of']} learned {e['learned']['met']}/{e['learned']['of']}; "
+              f"converged after {row['converged_rft']} trials; self-eval {se_wall:.0f} s", flush=True)
+        (cache / "results.json").write_text(json.dumps(rows, indent=1))
+
+    print(f"\n== self-evaluation over {len(rows)} demonstrations (demo seeds {args.seeds}), {args.trials} trials "
+          f"each (full trials, not branched), {args.episodes} eval episodes each ==")
+    worst = min(r["success_after"] for r in rows)
+    before_pc = ", ".join(format(r["success_before"], ".0f") + "%" for r in rows)
+    after_pc = ", ".join(format(r["success_after"], ".0f") + "%" for r in rows)
+    print(f"success after self-eval, worst demo: {worst:.0f}%   goal >= {GOAL_SUCCESS_PC:.0f}% for every demo   "
+          f"(before: {before_pc}; after: {after_pc})")
+    ratios = [r["grams_after"] / r["demo_g"] for r in rows]
+    before = [r["grams_before"] / r["demo_g"] for r in rows]
+    print(f"grams moved / grams demonstrated, median: {np.median(ratios):.2f}   goal >= {GOAL_GRAMS_RATIO}   "
+          f"(before {np.median(before):.2f}; per demo after {', '.join(format(x, '.2f') for x in ratios)})")
+    print(f"perceived demonstrated quantity, median error: {np.median([r['perceived_err_grains'] for r in rows]):.1f} "
+          f"grains   goal <= {GOAL_PERCEIVED_ERR_GRAINS:.0f}")
+    for r in rows:
+        d, learned = r["effort"]["demo"], r["effort"]["learned"]
+        if d["ft_work_j"] and learned["ft_work_j"]:
+            saving = 1 - learned["ft_work_j"] / d["ft_work_j"]
+            joint = 1 - learned["joint_work_j"] / d["joint_work_j"]
+            print(f"effort, demo seed {r['seed']}: F/T work {learned['ft_work_j']:.3f} vs {d['ft_work_j']:.3f} J "
+                  f"({100 * saving:+.0f}% saved; goal >= {100 * GOAL_EFFORT_SAVING:.0f}%), joint work {100 * joint:+.0f}% "
+                  f"saved, over the trials meeting s*")
+        else:
+            print(f"effort, demo seed {r['seed']}: s* met by demo profile {d['met']}/{d['of']}, learned "
+                  f"{learned['met']}/{learned['of']}: no like-for-like effort comparison")
+    if args.compare_bootstrap:
+        ratio = np.median([r["converged_rft"] for r in rows]) / max(np.median([r["converged_none"] for r in rows]), 1)
+        print(f"trials to converge, median: rft {np.median([r['converged_rft'] for r in rows]):.0f}, none "
+              f"{np.median([r['converged_none'] for r in rows]):.0f}: ratio {ratio:.2f}   goal <= {GOAL_BOOTSTRAP_RATIO}")
+    print(f"self-evaluation wall time ({args.trials} trials, {args.workers} workers), median: "
+          f"{np.median([r['selfeval_wall_s'] for r in rows]):.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""`oneshot self-eval` end to end on the policy learned from a small twin demo: a tuned policy folder that LeRobot
+loads, a hash-checked Q-table that fits it, one LeRobot episode per trial, an offline rebuild with the same table,
+and bad input refused with one line and nothing written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.evaluation.test_eval import HAVE_POLICY
+
+pytestmark = pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
+TRIALS = 2
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory) -> Path:
+    from tests.policies import learned_policy_folder
+
+    return learned_policy_folder(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def tuned(policy, tmp_path_factory):
+    from oneshot_lerobot.evaluation.selfeval import self_evaluate
+    from oneshot_lerobot.parallel import RunnerConfig
+
+    out = tmp_path_factory.mktemp("selfeval") / "P2"
+    return self_evaluate(policy, out, trials=TRIALS, bootstrap="rft", seed=1, runner=RunnerConfig(workers=1),
+                         progress=False)
+
+
+def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tuned):
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+    from oneshot_lerobot.policies.oneshot.modeling_oneshot import OneShotPolicy
+
+    seq = pf.read_skill_sequence(tuned.out)
+    scoop = next(s for s in seq.skills if s.skill == "scoop")
+    assert tuple(scoop.tunables["orientation_offsets"]) == pytest.approx(tuple(tuned.report["greedy_offsets"]))
+    assert OneShotPolicy.from_pretrained(str(tuned.out)) is not None
+    tables = pf.load_qtables(tuned.out)
+    assert [t.name for t in tables] == ["scoop_container"] and tables[0].table.shape == (5, 5)
+    assert tables[0].episodes == TRIALS and np.any(tables[0].table != 0)
+    report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
+    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] > 0
+    assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
+    for plot in ("learning.png", "pitch_profiles.png"):
+        assert (tuned.out / pf.SELFEVAL_DIR / plot).stat().st_size > 1000
+
+
+def test_the_trial_dataset_is_a_lerobot_dataset_with_one_episode_per_trial(tuned):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from oneshot_lerobot.evaluation.selfeval import ROLLOUTS_DIR, read_selfeval_meta
+
+    root = tuned.out / ROLLOUTS_DIR
+    ds = LeRobotDataset("local/oneshot_selfeval", root=root)
+    assert ds.meta.total_episodes == TRIALS
+    steps = [t["steps"] for t in read_selfeval_meta(root)["trials"]]
+    assert ds.meta.total_frames == sum(steps) > 0
+    assert ds[0]["action"].shape[-1] == 13
+
+
+def test_offline_rebuild_gets_the_same_table_without_the_simulator(tuned, tmp_path):
+    from oneshot_lerobot.cli import main
+    from oneshot_lerobot.evaluation.selfeval import ROLLOUTS_DIR
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    out = tmp_path / "P3"
+    assert main(["self-eval", "--offline", "--rollouts", str(tuned.out / ROLLOUTS_DIR), "--out", str(out)]) == 0
+    online, offline = pf.load_qtables(tuned.out)[0], pf.load_qtables(out)[0]
+    assert np.array_equal(online.table, offline.table)
+    assert pf.read_skill_sequence(out).to_json()["skills"] == pf.read_skill_sequence(tuned.out).to_json()["skills"]
+
+
+def test_bad_input_gets_one_line_exit_2_and_nothing_written(policy, tuned, tmp_path, capsys):
+    from oneshot_lerobot.cli import main
+
+    out = tmp_path / "never"
+    cases = [
+        ["self-eval", "--policy", str(policy), "--out", str(out), "--trials", "0"],
+        ["self-eval", "--offline", "--rollouts", str(policy.parent / "dataset"), "--out", str(out)],
+        ["self-eval", "--offline", "--rollouts", str(tmp_path), "--out", str(out)],
+        ["self-eval", "--policy", str(tuned.out), "--out", str(tuned.out)],
+    ]
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("oneshot self-eval: error:"), err
+        assert not out.exists()
+
+
+def test_a_policy_without_a_scoop_and_a_foreign_q_table_are_refused(policy, tuned, tmp_path):
+    import shutil
+
+    from oneshot_lerobot.evaluation.selfeval import SelfEvalError, self_evaluate
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    no_scoop = tmp_path / "no_scoop"
+    shutil.copytree(policy, no_scoop)
+    data = json.loads((no_scoop / pf.SKILL_SEQUENCE_FILE).read_text())
+    data["skills"] = [s for s in data["skills"] if s["skill"] != "scoop"]
+    (no_scoop / pf.SKILL_SEQUENCE_FILE).write_text(json.dumps(data))
+    with pytest.raises(SelfEvalError, match="no scoop skill"):
+        self_evaluate(no_scoop, tmp_path / "out1", trials=1, progress=False)
+    foreign = tmp_path / "foreign"
+    shutil.copytree(policy, foreign)
+    table = pf.load_qtables(tuned.out)[0]
+    table.with_table(np.zeros((4, 5)), states=(pf.QTableVariable("waypoint", "index", 0, 3, values=(0, 1, 2, 3)),)
+                     ).save(foreign)
+    with pytest.raises(pf.QTableMismatchError):
+        self_evaluate(foreign, tmp_path / "out2", trials=1, progress=False)
+    assert not (tmp_path / "out1").exists() and not (tmp_path / "out2").exists()

@@ -1,0 +1,93 @@
+"""The self-evaluation Q-learner (`learning.qlearning`): the paper's update by hand, epsilon-greedy with ties to
+the base profile, the terminal reward on the weighed payload, and the offline replay that rebuilds the table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oneshot_lerobot.learning.qlearning import QSettings, ScoopQLearner, TrialRecord, converged_trial, replay
+
+GRAIN = 0.00411
+GOAL = 0.050
+
+
+def _learner(**changes) -> ScoopQLearner:
+    return ScoopQLearner(QSettings(**changes), np.zeros(5), GOAL, GRAIN, seed=3)
+
+
+def test_one_update_matches_the_paper_rule_computed_by_hand():
+    s = QSettings(alpha=0.5, gamma=0.9, effort_scale_j=0.5, joint_weight=0.0)
+    learner = ScoopQLearner(s, np.zeros(5), GOAL, GRAIN)
+    record = TrialRecord(0, (2, 2, 1, 3, 4), (0.1, 0.2, 0.1, 0.05, 0.05), weighed_kg=GOAL, joint_work_j=50.0)
+    rewards = learner.update(record)
+    expected_r = -np.array([0.1, 0.2, 0.1, 0.05, 0.05]) / 0.5
+    expected_r[-1] += s.c1  # weighed at s*: reached
+    assert np.allclose(rewards, expected_r)
+    # last waypoint first: Q[4,4] = 0.5 * r4; then Q[3,3] = 0.5 * (r3 + 0.9 * max Q[4]) with max Q[4] = Q[4,4] > 0
+    q44 = 0.5 * expected_r[4]
+    q33 = 0.5 * (expected_r[3] + 0.9 * max(q44, 0.0))
+    assert learner.q[4, 4] == pytest.approx(q44) and learner.q[3, 3] == pytest.approx(q33)
+    assert learner.q[0, 2] == pytest.approx(0.5 * (expected_r[0] + 0.9 * max(learner.q[1].max(), 0.0)))
+    assert np.count_nonzero(learner.q) == 5 and learner.visits.sum() == 5
+
+
+def test_the_terminal_reward_is_c1_at_s_star_minus_one_grain_and_minus_c2_below():
+    learner = _learner(joint_weight=0.0)
+    works = (0.0,) * 5
+    at = learner.rewards(TrialRecord(0, (2,) * 5, works, GOAL - GRAIN, 0.0))
+    below = learner.rewards(TrialRecord(0, (2,) * 5, works, GOAL - GRAIN - 1e-4, 0.0))
+    assert at[-1] == pytest.approx(learner.settings.c1) and below[-1] == pytest.approx(-learner.settings.c2)
+    with pytest.raises(ValueError, match="c2 > c1"):
+        QSettings(c1=2.0, c2=1.0)
+
+
+def test_greedy_ties_go_to_the_base_profile_and_offsets_are_clipped_to_the_bounds():
+    learner = ScoopQLearner(QSettings(), np.array([0.3, 0.0, 0.0, 0.0, -0.3]), GOAL, GRAIN)
+    zero = learner.settings.actions.index(0.0)
+    assert learner.greedy().tolist() == [zero] * 5
+    assert learner.greedy_offsets() == (0.3, 0.0, 0.0, 0.0, -0.3)
+    top = len(learner.settings.actions) - 1
+    assert learner.offsets([top, top, 0, 0, 0]) == pytest.approx((0.35, 0.2, -0.2, -0.2, -0.35))
+
+
+def test_exploration_decays_and_is_reproducible_per_trial():
+    s = QSettings(epsilon0=0.5, epsilon_decay=0.5, epsilon_min=0.05)
+    assert s.epsilon(0) == 0.5 and s.epsilon(1) == 0.25 and s.epsilon(10) == 0.05
+    a, b = _learner(), _learner()
+    assert all(np.array_equal(a.choose(t), b.choose(t)) for t in range(10))
+    explored = sum(int(np.any(a.choose(t) != a.greedy())) for t in range(200))
+    assert 0 < explored < 200
+
+
+def _fake_outcome(offsets) -> tuple[tuple[float, ...], float]:
+    """A deterministic stand-in for the twin: more nose-down fills more and costs more."""
+    offsets = np.asarray(offsets)
+    return tuple(0.05 + 0.1 * np.abs(offsets)), 0.03 + 0.1 * float(offsets.mean())
+
+
+def test_replay_rebuilds_the_online_table_exactly_and_refuses_foreign_records():
+    online = _learner()
+    records = []
+    for batch in online.batches(12):
+        chosen = {t: online.choose(t) for t in batch}
+        for t in batch:
+            works, weighed = _fake_outcome(online.offsets(chosen[t]))
+            record = TrialRecord(t, tuple(int(a) for a in chosen[t]), works, weighed, 60.0)
+            online.update(record)
+            records.append(record)
+    rebuilt = replay(online.settings, online.base, GOAL, GRAIN, online.seed, records[::-1])
+    assert np.array_equal(rebuilt.q, online.q) and rebuilt.greedy().tolist() == online.greedy().tolist()
+    assert np.any(online.q != 0)
+    with pytest.raises(ValueError, match="not the ones"):
+        replay(online.settings, online.base, GOAL, GRAIN, online.seed + 1, records)
+    with pytest.raises(ValueError, match="0..n-1"):
+        replay(online.settings, online.base, GOAL, GRAIN, online.seed, records[1:])
+
+
+def test_converged_trial_needs_a_stable_greedy_profile_and_a_settled_effort():
+    greedy = [[0], [1], [1], [2], [2], [2], [2], [2]]
+    assert converged_trial(greedy, [1.0] * 8) == 4
+    efforts = [1.0] * 4 + [2.0] * 4
+    assert converged_trial([[0]] * 8, efforts, window=1) == 5
+    assert converged_trial([], []) == 0
