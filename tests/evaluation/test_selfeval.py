@@ -45,7 +45,7 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     assert [t.name for t in tables] == ["scoop_container"] and tables[0].table.shape == (5, 5)
     assert tables[0].episodes == TRIALS and np.any(tables[0].table != 0)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
-    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] > 0
+    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0 and report["filled_at_kg"] < report["goal_kg"]
     assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
     for plot in ("learning.png", "pitch_profiles.png"):
         assert (tuned.out / pf.SELFEVAL_DIR / plot).stat().st_size > 1000
