@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import OneShotError
 from ..geometry import pose_from_xyzw, quat_to_matrix
 
 POST_POUR_FRAMES = 30  # frames at the episode's end looked at (1 s at 30 Hz): the balls have settled
@@ -40,7 +41,7 @@ SURFACE_FRAMES = 3  # frames at the start averaged for the bed's surface height
 MM_PER_M = 1000.0
 
 
-class QuantityError(ValueError):
+class QuantityError(OneShotError, ValueError):
     """The demonstration's depth cannot give the carried quantity (no frames, the container never seen)."""
 
 

@@ -54,13 +54,15 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
 def test_the_trial_dataset_is_a_lerobot_dataset_with_one_episode_per_trial(tuned):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from oneshot_lerobot.evaluation.selfeval import ROLLOUTS_DIR, read_selfeval_meta
+    from oneshot_lerobot.constants import CONTROL_RATE
+    from oneshot_lerobot.evaluation.selfeval import ROLLOUTS_DIR, WEIGH_S, read_selfeval_meta
 
     root = tuned.out / ROLLOUTS_DIR
     ds = LeRobotDataset("local/oneshot_selfeval", root=root)
     assert ds.meta.total_episodes == TRIALS
     steps = [t["steps"] for t in read_selfeval_meta(root)["trials"]]
-    assert ds.meta.total_frames == sum(steps) > 0
+    weighing = int(round(WEIGH_S * CONTROL_RATE))  # the steps held still to weigh are not policy steps
+    assert ds.meta.total_frames == sum(steps) - TRIALS * weighing > 0
     assert ds[0]["action"].shape[-1] == 13
 
 
