@@ -223,8 +223,6 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
         raise UserError("--rollouts is read only with --offline (an online run writes its own trial dataset)")
     if not args.policy:
         raise UserError("--policy is required (the policy folder to self-evaluate, e.g. out/demo/policy)")
-    if args.trials < 1:
-        raise UserError(f"--trials {args.trials}: self-evaluation needs at least 1 trial")
     runner = RunnerConfig(args.backend, args.workers or default_workers(), args.ray_address)
     from .evaluation.suite import load_suite
     from .resources import find

@@ -81,7 +81,6 @@ class LearnResult:
     skills: list[str]
     truth: list[str] | None
     report: dict
-    truth_carried_kg: float | None = None  # the twin's ground truth of what the person moved, where known
 
     def lines(self) -> list[str]:
         out = [f"policy folder: {self.out}", "skill sequence (inferred):    " + " -> ".join(self.skills)]
@@ -98,8 +97,7 @@ class LearnResult:
         carried = (r.get("demo_goal") or {}).get("carried")
         if carried:
             out.append(f"demonstrated quantity (s*, from the depth after the pour): {carried['grains']:.1f} grains = "
-                       f"{1000 * carried['mass_kg']:.1f} g" + ("" if self.truth_carried_kg is None else
-                       f" (truth {1000 * self.truth_carried_kg:.1f} g)"))
+                       f"{1000 * carried['mass_kg']:.1f} g")
         out.append(f"timeline plot: {self.out / pf.TIMELINE_FILE}")
         return out
 

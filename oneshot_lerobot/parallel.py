@@ -293,46 +293,22 @@ def run_jobs(fn: Callable[[J], R], jobs: Sequence[J], runner: RunnerConfig | Non
     """
     from tqdm import tqdm
 
-    runner = runner or RunnerConfig()
-    for job in jobs:
-        if not is_dataclass(job):
-            raise TypeError(f"run_jobs: jobs are dataclasses, got {type(job).__name__}")
-    results: dict[int, Any] = {}
     bar = tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress, dynamic_ncols=True, file=sys.stderr)
+    done_so_far: dict[int, Any] = {}
 
-    def done(outcome: _Outcome) -> None:
-        if not outcome.ok:
-            raise JobFailed(describe(jobs[outcome.index]), outcome.value)
+    def arrived(index: int, result: Any) -> None:
         if on_result is not None:
-            on_result(outcome.index, outcome.value)
-        results[outcome.index] = outcome.value
+            on_result(index, result)
+        done_so_far[index] = result
         if postfix is not None:
-            bar.set_postfix_str(postfix([results[i] for i in sorted(results)]))
+            bar.set_postfix_str(postfix([done_so_far[i] for i in sorted(done_so_far)]))
         bar.update(1)
 
     try:
-        if not jobs:
-            return []
-        if runner.backend == "process" and (runner.workers == 1 or len(jobs) == 1):
-            if init is not None:
-                init()
-            for i, job in enumerate(jobs):
-                done(_call(fn, job, i))
-        else:
-            backend: _ProcessBackend | _RayBackend
-            if runner.backend == "process":
-                backend = _ProcessBackend(fn, init, min(runner.workers, len(jobs)))
-            else:
-                backend = _RayBackend(fn, init, min(runner.workers, len(jobs)), runner.ray_address)
-            graceful = False
-            try:
-                backend.run(jobs, done, describe)
-                graceful = True
-            finally:
-                backend.close(graceful=graceful)
+        with JobSession(fn, runner, describe=describe, init=init, max_jobs=len(jobs)) as session:
+            return session.run(jobs, on_result=arrived)
     finally:
         bar.close()
-    return [results[i] for i in range(len(jobs))]
 
 
 class JobSession:
@@ -358,15 +334,18 @@ class JobSession:
             self._backend.close(graceful=exc_type is None)
             self._backend = None
 
-    def run(self, jobs: Sequence[J]) -> list[R]:
+    def run(self, jobs: Sequence[J], *, on_result: Callable[[int, R], None] | None = None) -> list[R]:
+        """Every job's result in job order; `on_result(index, result)` as each arrives."""
         for job in jobs:
             if not is_dataclass(job):
-                raise TypeError(f"JobSession.run: jobs are dataclasses, got {type(job).__name__}")
+                raise TypeError(f"run_jobs: jobs are dataclasses, got {type(job).__name__}")
         results: dict[int, Any] = {}
 
         def done(outcome: _Outcome) -> None:
             if not outcome.ok:
                 raise JobFailed(self.describe(jobs[outcome.index]), outcome.value)
+            if on_result is not None:
+                on_result(outcome.index, outcome.value)
             results[outcome.index] = outcome.value
 
         if not jobs:

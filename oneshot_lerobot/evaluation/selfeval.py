@@ -238,7 +238,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         shutil.rmtree(staging / pf.SELFEVAL_DIR, ignore_errors=True)
         pf.write_skill_sequence(staging, tuned)
         artefact = _artefact(learner, index, name, settings, bootstrap, base, goal_kg, seed, trials,
-                             staging / ROLLOUTS_DIR)
+                             (out / ROLLOUTS_DIR).resolve())  # where the trial dataset will be once renamed
         artefact.save(staging, overwrite=True)
         meta = {"format": SELFEVAL_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
                 "skill_index": index, "qtable": name, "settings": settings.to_json(), "bootstrap": bootstrap,
@@ -254,10 +254,6 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         from ..learn import _write_lerobot_files
 
         _write_lerobot_files(staging)
-    # the artefact names where its trial dataset now is
-    final = pf.QTableArtefact.load(out / pf.QTABLES_DIR / f"{name}.json")
-    final.with_table(final.table, rollout_dataset=pf.RolloutSource(None, str((out / ROLLOUTS_DIR).resolve()),
-                                                                   tuple(range(trials)))).save(out, overwrite=True)
     return SelfEvalResult(out, report)
 
 

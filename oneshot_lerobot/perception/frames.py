@@ -83,17 +83,24 @@ def episode_source(root: str | Path, episode: int = 0, camera: str | None = None
 
 def iter_rgbd(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """(frame index, RGB uint8 (H, W, 3), depth uint16 mm (H, W)) for every frame of the episode, in order."""
-    import cv2
-
     depth_bytes = _depth_bytes(src)
     for i, rgb in _iter_video(src):
-        raw = depth_bytes[i]
-        depth = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw is not None else None
-        if depth is None:
-            raise PerceptionError(f"{src.data_paths[0]}: frame {i}'s depth image does not decode")
-        if depth.dtype != np.uint16:
-            depth = depth.astype(np.uint16)
-        yield i, rgb, depth
+        yield i, rgb, _decode_depth(src, i, depth_bytes[i])
+
+
+def iter_depth(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray]]:
+    """(frame index, depth uint16 mm (H, W)) for every frame of the episode, without decoding the video."""
+    for i, raw in enumerate(_depth_bytes(src)):
+        yield i, _decode_depth(src, i, raw)
+
+
+def _decode_depth(src: EpisodeSource, i: int, raw: bytes | None) -> np.ndarray:
+    import cv2
+
+    depth = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw is not None else None
+    if depth is None:
+        raise PerceptionError(f"{src.data_paths[0]}: frame {i}'s depth image does not decode")
+    return depth if depth.dtype == np.uint16 else depth.astype(np.uint16)
 
 
 def _depth_bytes(src: EpisodeSource) -> list[bytes | None]:

@@ -172,12 +172,6 @@ def bed_surface_height(depth_frames: list[np.ndarray], camera, source_poses_xyzw
 
 def demo_depth_frames(dataset_root: str | Path, episode: int = 0) -> list[np.ndarray]:
     """The episode's depth frames (uint16 mm), decoded from the dataset's PNGs without touching the video."""
-    import cv2
+    from .frames import episode_source, iter_depth
 
-    from .frames import _depth_bytes, episode_source
-
-    src = episode_source(dataset_root, episode)
-    out = []
-    for raw in _depth_bytes(src):
-        out.append(None if raw is None else cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED))
-    return [d for d in out if d is not None]
+    return [depth for _, depth in iter_depth(episode_source(dataset_root, episode))]

@@ -347,9 +347,8 @@ class Scoop(Skill):
     def current_waypoint(self, ctx) -> int:
         """The waypoint (of K spread evenly along the path) nearest to where the drag is now: the F/T work of each
         step is booked to it, the per-waypoint effort self-evaluation's Q-learning is rewarded with."""
-        k = len(self.waypoint_work) if self.waypoint_work is not None else SCOOP_WAYPOINTS
         share = self.progress(ctx, None) / max(len(self.path_pos) - 1, 1)
-        return int(round(share * (k - 1)))
+        return int(round(share * (len(self.waypoint_work) - 1)))
 
     def wrench(self, ctx, state, desired) -> np.ndarray:
         u = self.progress(ctx, state)
