@@ -56,8 +56,9 @@ def policy_for(seed: int, cache: Path) -> tuple[Path, float]:
     return root / "policy", float(json.loads(truth_file.read_text())["target_g"])
 
 
-def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal_kg: float, grain_kg: float, runner):
-    """Scoop F/T work and joint work of each profile on the same trial seeds, over the trials meeting s*."""
+def effort_probe(policy: Path, offsets_by_name: dict, trials: int, band, runner):
+    """Scoop F/T work and joint work of each profile on the same trial seeds, over the trials meeting s* (weighed at
+    least the goal band's low end)."""
     import numpy as np
 
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
@@ -73,13 +74,27 @@ def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal_kg: floa
                          container_shift_m=suite.container_shift_m, stop_skill="retract", weigh_s=0.6,
                          tunables={"scoop": {"orientation_offsets": list(offsets)}}) for s in seeds]
         results = run_trials(jobs, runner)
-        met = [r for r in results if (r.weighed_kg or 0) >= goal_kg - grain_kg]
+        met = [r for r in results if (r.weighed_kg or 0) >= band.low_kg]
         scoop = [next(s for s in r.skills if s["skill"] == "scoop") for r in met]
         out[name] = {"met": len(met), "of": len(results),
                      "ft_work_j": float(np.median([s["ft_work_j"] for s in scoop])) if scoop else None,
                      "joint_work_j": float(np.median([r.joint_work_j for r in met])) if met else None,
                      "weighed_g": float(np.median([1000 * (r.weighed_kg or 0) for r in results]))}
     return out
+
+
+def evaluate_cached(folder: Path, out: Path, suite, workers: int, reuse: bool = True) -> dict:
+    """The eval's aggregated figures; an untuned policy's eval on the same suite is reused (it does not change)."""
+    from oneshot_lerobot.evaluation import evaluate
+
+    info = out / "eval_info.json"
+    if reuse and info.is_file():
+        cached = json.loads(info.read_text())
+        if len(cached["per_episode"]) == suite.episodes:
+            return cached["aggregated"]
+    res = evaluate(folder, out, suite=suite, workers=workers, videos=0, overwrite=True, progress=False,
+                   rollouts=False)
+    return res.info["aggregated"]
 
 
 def main() -> int:
@@ -93,11 +108,13 @@ def main() -> int:
     parser.add_argument("--compare-bootstrap", action="store_true")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
+    parser.add_argument("--before-only", action="store_true",
+                        help="only learn and evaluate the untuned policies (cached for the full run)")
     args = parser.parse_args()
 
-    from oneshot_lerobot.evaluation import evaluate
     from oneshot_lerobot.evaluation.selfeval import self_evaluate
     from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.learning.qlearning import GoalBand, QSettings
     from oneshot_lerobot.parallel import RunnerConfig
     from oneshot_lerobot.perception.quantity import DEFAULT_MEDIUM
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
@@ -107,6 +124,13 @@ def main() -> int:
     suite = load_suite().replace(episodes=args.episodes)
     grain = DEFAULT_MEDIUM.grain_mass_kg
     rows = []
+    if args.before_only:
+        for seed in args.seeds:
+            policy, _ = policy_for(seed, cache)
+            agg = evaluate_cached(policy, cache / str(seed) / "eval_before", suite, args.workers)
+            print(f"demo seed {seed}: untuned {agg['pc_success']:.0f}% success, median "
+                  f"{agg['median_transferred_g']:.0f} g", flush=True)
+        return 0
     for seed in args.seeds:
         t0 = time.perf_counter()
         policy, truth_g = policy_for(seed, cache)
@@ -125,12 +149,11 @@ def main() -> int:
                                  runner=runner, overwrite=True, progress=False)
             row["converged_none"] = none.report["converged_trial"]
         probe = effort_probe(policy, {"demo": [0.0] * 5, "learned": se.report["greedy_offsets"]},
-                             args.effort_trials, goal["mass_kg"], grain, runner)
+                             args.effort_trials, GoalBand.build(goal["mass_kg"], grain, QSettings()), runner)
         row["effort"] = probe
         for name, folder in (("before", policy), ("after", tuned)):
-            res = evaluate(folder, cache / str(seed) / f"eval_{name}", suite=suite, workers=args.workers, videos=0,
-                           overwrite=True, progress=False, rollouts=False)
-            agg = res.info["aggregated"]
+            agg = evaluate_cached(folder, cache / str(seed) / f"eval_{name}", suite, args.workers,
+                                  reuse=name == "before")
             row[f"success_{name}"] = agg["pc_success"]
             row[f"grams_{name}"] = agg["median_transferred_g"]
         row["wall_s"] = time.perf_counter() - t0

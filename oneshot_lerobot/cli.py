@@ -19,10 +19,11 @@ BAG_FORMATS = ("ros1", "mcap", "sqlite3")
 DEMO_EVAL_SUITE = DEFAULT_SUITE
 DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short enough for one command
 DEMO_EVAL_VIDEOS = 2
+MIN_CALIBRATION_DRAGS = 5  # one more than the constants of the larger RFT fit
 DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
-OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "demo")
+OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "rft-calibrate", "demo")
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -232,6 +233,55 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
     result = self_evaluate(args.policy, Path(args.out), trials=args.trials, bootstrap=args.bootstrap, seed=args.seed,
                            suite=load_suite(find(args.suite, SUITES)), runner=runner, overwrite=args.overwrite, progress=not args.quiet)
     print("\n".join(result.lines()))
+    return 0
+
+
+def cmd_rft_calibrate(args: argparse.Namespace) -> int:
+    """Drags through the twin's bed, read with the wrist F/T, fitted by least squares into the policy folder's
+    `rft_calibration.json` (self-evaluation's RFT bootstrap then uses it instead of the shipped default)."""
+    from .outputs import refuse_existing
+    from .perception.objects import load_objects
+    from .policies.oneshot import policy_folder as pf
+    from .rft.calibration import BedSite, calibrate
+    from .rft.model import scoop_dimensions
+    from .twin.config import TwinConfig
+    from .twin.env import make_env
+
+    if args.balls < 1:
+        raise UserError(f"--balls {args.balls}: the bed needs at least one ball")
+    if len(args.pitches) * len(args.depths) < MIN_CALIBRATION_DRAGS:
+        raise UserError(f"--pitches x --depths gives {len(args.pitches) * len(args.depths)} drags: the fit of "
+                        f"{MIN_CALIBRATION_DRAGS - 1} constants (Zhang-Goldman's k, C, tan gamma0 and the surface "
+                        f"offset) needs at least {MIN_CALIBRATION_DRAGS}")
+    folder = pf.resolve_policy_folder(args.policy)
+    out = folder / pf.RFT_CALIBRATION_FILE
+    refuse_existing(out, overwrite=args.overwrite, what="RFT calibration")
+    db = load_objects(folder / pf.OBJECTS_FILE)
+    src = db["source"].dimensions
+    cfg = TwinConfig(n_balls=args.balls)
+    # the twin stands in for the cell: the source container's floor is where the twin placed it
+    site = BedSite((cfg.source.position[0], cfg.source.position[1], cfg.source.wall), src["inner_length"],
+                   src["inner_width"])
+    env = make_env(cfg, obs_type="state", render_mode=None, max_episode_steps=100_000)
+    from tqdm import tqdm
+
+    bar = tqdm(desc="rft drags", unit="drag", disable=args.quiet, dynamic_ncols=True)
+    try:
+        cal = calibrate(env, site, scoop_dimensions(db), seed=args.seed, pitches=args.pitches, depths=args.depths,
+                        progress=lambda run: (bar.set_postfix_str(f"pitch {run.pitch:+.2f} rad, depth "
+                                                                  f"{1000 * run.depth:.0f} mm: {run.mean_drag:.2f} N"),
+                                              bar.update(1)))
+    finally:
+        bar.close()
+        env.close()
+    cal.procedure["twin"] = {"n_balls": args.balls, "seed": args.seed}
+    cal.save(out, overwrite=args.overwrite)
+    for name, fit in cal.laws.items():
+        params = ", ".join(f"{k}={v:.3g}" for k, v in fit["params"].items() if k != "rho")
+        mark = " (preferred)" if name == cal.preferred else ""
+        print(f"{name}{mark}: {params}; fit median relative error {fit['quality']['median_relative_error']:.1%}, "
+              f"R2 {fit['quality']['r2']:.2f} over {fit['quality']['n_drags']} drags")
+    print(f"wrote {out}")
     return 0
 
 
@@ -445,6 +495,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_self_eval)
+
+    from .rft.calibration import DEFAULT_DEPTHS, DEFAULT_PITCHES
+
+    p = sub.add_parser("rft-calibrate", help="fit the RFT model to drags through the twin's bed (F/T, least squares)",
+                       description="Calibration of resistive force theory by the robot itself: a touch probe finds "
+                                   "the bed's surface, then drags at several attack angles and depths are read with "
+                                   "the wrist F/T and both laws (Li, Zhang & Goldman 2013; Zhang & Goldman 2014) are "
+                                   "fitted by least squares. Writes POLICY/rft_calibration.json (the fit, its drags "
+                                   "and its quality); `oneshot self-eval` then bootstraps from it instead of the "
+                                   "shipped default. About 10 drags, a few minutes.")
+    p.add_argument("--policy", required=True, help="policy folder the calibration is stored in")
+    p.add_argument("--balls", type=int, default=200, help="balls in the calibration bed (default 200)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the beds (default 0)")
+    p.add_argument("--pitches", type=float, nargs="+", default=list(DEFAULT_PITCHES), metavar="RAD",
+                   help=f"attack angles of the drags, rad nose down (default {' '.join(map(str, DEFAULT_PITCHES))})")
+    p.add_argument("--depths", type=float, nargs="+", default=list(DEFAULT_DEPTHS), metavar="M",
+                   help=f"depths of the tool's lowest corner below the surface, m (default "
+                        f"{' '.join(map(str, DEFAULT_DEPTHS))})")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing rft_calibration.json")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_rft_calibrate)
 
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "

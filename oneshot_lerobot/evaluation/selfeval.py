@@ -78,7 +78,8 @@ class SelfEvalResult:
         s = r["summary"]
         return [
             f"self-evaluation: {r['trials']} trials ({r['trial_kind']}), bootstrap {r['bootstrap']}, "
-            f"s* = {1000 * r['goal_kg']:.1f} g (filled at >= {1000 * r['filled_at_kg']:.1f} g)",
+            f"s* = {1000 * r['goal_band']['s_star_kg']:.1f} g (perceived {1000 * r['goal_kg']:.1f} g; reached "
+            f"when weighed in {1000 * r['goal_band']['low_kg']:.1f}-{1000 * r['goal_band']['high_kg']:.1f} g)",
             f"base profile (rad): {np.round(r['base_offsets'], 3).tolist()}; greedy: "
             f"{np.round(r['greedy_offsets'], 3).tolist()}",
             f"first {s['window']} trials: s* reached {s['first_reached']}, scoop F/T work median "
@@ -119,21 +120,31 @@ def qtable_name(folder: Path, spec) -> str:
     return f"{SCOOP}_{cls}"
 
 
-def rft_base(spec, goal: dict) -> tuple[tuple[float, ...], dict]:
+def rft_calibration(folder: Path):
+    """The policy folder's own RFT calibration (`rft_calibration.json`, fitted on this cell's bed) when it has one,
+    else the shipped default (fitted on the twin), and where it came from."""
+    from ..rft.calibration import RFTCalibration, default_calibration
+
+    own = folder / pf.RFT_CALIBRATION_FILE
+    if own.is_file():
+        return RFTCalibration.load(own), str(own)
+    return default_calibration(), "shipped default (fitted on the twin)"
+
+
+def rft_base(spec, goal: dict, folder: Path) -> tuple[tuple[float, ...], dict]:
     """The least-resistance path's offsets over the scoop's relative trajectory and the measured bed surface."""
-    from ..rft.calibration import default_calibration
     from ..rft.path import least_resistance_path, path_from_relative_trajectory
 
     surface = goal.get("bed_surface_m")
     if surface is None:
         raise SelfEvalError("the bed's surface height was not measured in the demonstration (demo_goal.json): "
                             "use --bootstrap none")
-    calibration = default_calibration()
+    calibration, source = rft_calibration(folder)
     model = calibration.model()
     positions, quats = path_from_relative_trajectory(np.asarray(spec.relative_trajectory, float))
     result = least_resistance_path(model, positions, quats, float(surface) + calibration.surface_offset(),
                                    waypoints=len(spec.tunables.get("orientation_offsets", ())) or 5)
-    return result.offsets, result.to_json()
+    return result.offsets, {**result.to_json(), "calibration": source}
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -176,7 +187,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     settings = settings or QSettings()
     from ..perception.quantity import DEFAULT_MEDIUM
 
-    base, rft = (rft_base(spec, goal) if bootstrap == "rft" else ((0.0,) * settings.waypoints, None))
+    base, rft = (rft_base(spec, goal, folder) if bootstrap == "rft" else ((0.0,) * settings.waypoints, None))
     learner = ScoopQLearner(settings, base, goal_kg, DEFAULT_MEDIUM.grain_mass_kg, seed)
     suite = suite or load_suite()
     twin = nominal_twin(folder)
@@ -247,9 +258,9 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         write_rollouts(staging / ROLLOUTS_DIR, traces, per_trial, meta, sequence.names)
         report["qtable"] = name
         report["wall_s"] = round(time.perf_counter() - t0, 1)
-        plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, goal_kg, learner.grain_kg)
+        plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, learner.band)
         _plot_pitch(staging / pf.SELFEVAL_DIR / PLOTS["pitch"], spec, goal, base if bootstrap == "rft" else None,
-                    greedy)
+                    greedy, rft_calibration(folder)[0])
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         from ..learn import _write_lerobot_files
 
@@ -266,7 +277,8 @@ def _artefact(learner: ScoopQLearner, index: int, name: str, settings: QSettings
     actions = (pf.QTableVariable("pitch_change", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
                                  values=settings.actions),)
     hyper = {**settings.to_json(), "bootstrap": bootstrap, "base_offsets_rad": [float(b) for b in base],
-             "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "offsets": "clip(base_offsets_rad[k] + "
+             "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "goal_band": learner.band.to_json(),
+             "offsets": "clip(base_offsets_rad[k] + "
              "pitch_change[argmax_a Q[k, a]], +-0.35 rad)"}
     return pf.QTableArtefact(skill=SCOOP, skill_index=index, parameter="orientation_offsets", states=states,
                              actions=actions, table=learner.q, hyper_parameters=hyper, seed=seed, episodes=trials,
@@ -285,7 +297,7 @@ def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greed
         "format": SELFEVAL_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder), "out": str(out),
         "trials": trials, "trial_kind": "full trials of approach -> scoop -> retract, then weighed (not branched)",
         "bootstrap": bootstrap, "seed": seed, "settings": settings.to_json(), "goal_kg": goal_kg,
-        "filled_at_kg": goal_kg - learner.grain_kg, "demo_goal": goal, "rft_path": rft,
+        "goal_band": learner.band.to_json(), "demo_goal": goal, "rft_path": rft,
         "base_offsets": list(base), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
         "converged_trial": converged_trial(greedy_history, efforts),
         "suite": suite.to_dict(), "runner": runner.describe(),
@@ -414,7 +426,7 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
 
 
 # ---------------------------------------------------------------------------------------------- plots
-def plot_learning(path: Path, per_trial: list[dict], goal_kg: float, grain_kg: float) -> Path:
+def plot_learning(path: Path, per_trial: list[dict], band) -> Path:
     """Reward, scoop F/T work, weighed payload and epsilon per trial."""
     import matplotlib
 
@@ -428,7 +440,7 @@ def plot_learning(path: Path, per_trial: list[dict], goal_kg: float, grain_kg: f
     axes[1].plot(t, [p["ft_work_j"] for p in per_trial], "o-", ms=3, color="C1")
     axes[1].set_ylabel("scoop F/T work (J)")
     axes[2].plot(t, [1000 * p["weighed_kg"] for p in per_trial], "o-", ms=3, color="C2", label="weighed (F/T)")
-    axes[2].axhline(1000 * (goal_kg - grain_kg), color="k", ls="--", lw=1, label="s* - 1 grain")
+    axes[2].axhspan(1000 * band.low_kg, 1000 * band.high_kg, color="k", alpha=0.1, label="s* reached (goal band)")
     axes[2].set_ylabel("scooped (g)")
     axes[2].legend(fontsize=7)
     axes[3].plot(t, [p["epsilon"] for p in per_trial], color="C3")
@@ -444,8 +456,7 @@ def plot_learning(path: Path, per_trial: list[dict], goal_kg: float, grain_kg: f
     return path
 
 
-def _plot_pitch(path: Path, spec, goal: dict, rft_offsets, learned) -> Path:
-    from ..rft.calibration import default_calibration
+def _plot_pitch(path: Path, spec, goal: dict, rft_offsets, learned, calibration) -> Path:
     from ..rft.path import path_from_relative_trajectory, plot_pitch_profiles
 
     positions, quats = path_from_relative_trajectory(np.asarray(spec.relative_trajectory, float))
@@ -453,7 +464,6 @@ def _plot_pitch(path: Path, spec, goal: dict, rft_offsets, learned) -> Path:
     if rft_offsets is not None:
         profiles["RFT least-resistance path"] = list(rft_offsets)
     profiles["learned (greedy)"] = list(learned)
-    calibration = default_calibration()
     surface = goal.get("bed_surface_m")
     return plot_pitch_profiles(positions, quats, path, profiles=profiles, model=calibration.model(),
                                surface=None if surface is None else float(surface) + calibration.surface_offset())

@@ -9,16 +9,30 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
 - **state**: s_k = (k, delta) with delta = 1 when s* is reached. During the drag delta = 0 (the wrist can weigh
   the scoop only once it is out of the bed and still), so the decision states are the K waypoints and the table
   is Q[k, a] (K x |A|); after the last waypoint the episode ends in the terminal state delta' in {0, 1}, measured
-  by weighing: the F/T payload, held still after the retract, at least s* minus one grain (s* is what the robot saw
-  the person carry, `perception.quantity`). Terminal states have value 0.
+  by weighing: the F/T payload, held still after the retract, inside the goal band of s* (`GoalBand`): at least
+  s* minus one grain and at most s* plus OVERFILL_SHARE of it (at least OVERFILL_MIN_GRAINS grains), where s* is
+  what the robot saw the person carry (`perception.quantity`), raised to the task's own minimum transfer plus
+  TASK_MARGIN_GRAINS when the person carried less (a demonstration that moved too little still teaches the motion,
+  not the quantity). Why a band and not "at least": a scoop filled far beyond the demonstration spills on the way
+  (measured on the twin: 140-150 g scooped lost 8-20 g in transport, over the task's 10 g), and the person's
+  quantity is the goal. Terminal states have value 0.
 - **reward**: r_k = -W_k / EFFORT_SCALE_J, W_k the resistance work the wrist F/T measures while the drag is
   nearest waypoint k (sum |F_ext . dx|, `SkillRuntime`); the last step adds c1 delta' - c2 (1 - delta') with
   c2 > c1 > 0 and - JOINT_WEIGHT * (joint work of the trial) / JOINT_SCALE_J (the arm's sum |tau . qdot| dt).
-- **update**: the paper's Q(s, a) <- Q(s, a) + alpha [r + gamma max_a' Q(s', a') - Q(s, a)], applied per trial
-  from the last waypoint back to the first (the terminal reward reaches the first waypoint in one trial).
+- **update**: the paper's Q(s, a) <- Q(s, a) + alpha_n [G - Q(s, a)], applied per trial from the last waypoint back
+  to the first, with the target G the lambda-return of Peng's Q(lambda) (Peng & Williams 1996):
+  G_k = r_k + gamma [(1 - lambda) max_a' Q(s_{k+1}, a') + lambda G_{k+1}], G after the last waypoint 0. lambda = 0
+  is the paper's one-step target r + gamma max Q(s'); the default lambda = 1 uses the return the trial measured.
+  Why: delta cannot be observed during the drag, so every s_{k+1} before the end is "not reached" whatever a_k
+  was, and the one-step target would credit the fill only to the last waypoint's action and judge the others by
+  their work alone (which favours the nose-up changes that empty the scoop). With the measured return each
+  waypoint's Q is the mean return of the trials that took that change there. The learning rate of the n-th visit
+  of (s, a) is alpha_n = max(alpha, 1 / n): the running mean of the returns until it settles at alpha. Why: one trial's outcome is noisy (the same profile weighed 57 and 98 g on two ball beds), and a
+  constant 0.5 makes the table follow the last trial or two.
 - **exploration**: epsilon-greedy per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
-  greedy ties go to the smallest |a| (the base profile first). Q starts at 0: above every return a trial can get,
-  so each untried change is tried once before the table settles.
+  greedy ties go to the smallest |a| (the base profile first). Q starts at 0: far above the return of a trial that
+  misses s* (about -c2) and near that of one that reaches it (c1 minus its effort), so a change that missed is
+  dropped for an untried one, and the first trials sweep the changes (0, -0.1, +0.1, -0.2, +0.2 at every waypoint).
 - trials run in batches of `batch` that choose with the same table (they run in parallel), updated in trial order;
   trial t draws its exploration from the generator seeded (seed, t). The table is therefore a function of the
   settings, the seed and the measured outcomes alone: `replay` rebuilds it from the stored trial records.
@@ -35,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from ..constants import SUCCESS_MIN_TRANSFER_KG
 from ..skills.spec import SCOOP_OFFSET_LIMIT, SCOOP_WAYPOINTS
 
 PITCH_ACTIONS = (-0.2, -0.1, 0.0, 0.1, 0.2)  # rad around the base profile at a waypoint (nose down positive)
@@ -42,6 +57,9 @@ BOOTSTRAPS = ("rft", "none")
 EFFORT_SCALE_J = 0.5  # J: the F/T work that costs one unit of reward (about one drag's work through the bed)
 JOINT_SCALE_J = 100.0  # J: joint work of a trial that costs JOINT_WEIGHT units
 SELFEVAL_FORMAT = "oneshot-lerobot self-evaluation v1"
+TASK_MARGIN_GRAINS = 3.0  # s* is at least the task's minimum transfer plus this many grains (lost on the way)
+OVERFILL_SHARE = 0.3  # the band's top: s* plus this share of it ...
+OVERFILL_MIN_GRAINS = 8.0  # ... and at least this many grains above s*
 
 
 @dataclass(frozen=True)
@@ -50,8 +68,9 @@ class QSettings:
 
     waypoints: int = SCOOP_WAYPOINTS
     actions: tuple[float, ...] = PITCH_ACTIONS
-    alpha: float = 0.5  # learning rate
+    alpha: float = 0.2  # learning rate once a pair has been visited 1 / alpha times (the running mean before)
     gamma: float = 0.95  # discount between waypoints
+    trace_lambda: float = 1.0  # 0: the one-step target r + gamma max Q(s'); 1: the return the trial measured
     epsilon0: float = 0.3
     epsilon_decay: float = 0.9  # per trial
     epsilon_min: float = 0.02
@@ -61,13 +80,23 @@ class QSettings:
     joint_weight: float = 0.1
     joint_scale_j: float = JOINT_SCALE_J
     batch: int = 2  # trials choosing with the same table (run in parallel)
+    task_min_kg: float = SUCCESS_MIN_TRANSFER_KG  # the task's own minimum transfer (it floors s*)
+    task_margin_grains: float = TASK_MARGIN_GRAINS
+    overfill_share: float = OVERFILL_SHARE
+    overfill_min_grains: float = OVERFILL_MIN_GRAINS
 
     def __post_init__(self) -> None:
         if not self.c2 > self.c1 > 0:
             raise ValueError(f"rewards need c2 > c1 > 0, got c1={self.c1}, c2={self.c2}")
         if self.waypoints < 1 or self.batch < 1 or not self.actions:
             raise ValueError("waypoints, batch and the action set must be positive")
+        if not 0.0 <= self.trace_lambda <= 1.0:
+            raise ValueError(f"trace_lambda={self.trace_lambda} must be within [0, 1]")
         object.__setattr__(self, "actions", tuple(float(a) for a in self.actions))
+
+    def learning_rate(self, visits: int) -> float:
+        """alpha_n of the n-th visit (n >= 1): max(alpha, 1 / n)."""
+        return max(self.alpha, 1.0 / max(visits, 1))
 
     def epsilon(self, trial: int) -> float:
         return max(self.epsilon_min, self.epsilon0 * self.epsilon_decay ** trial)
@@ -81,6 +110,29 @@ class QSettings:
     def from_json(cls, d: dict[str, Any]) -> QSettings:
         known = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: (tuple(v) if k == "actions" else v) for k, v in d.items() if k in known})
+
+
+@dataclass(frozen=True)
+class GoalBand:
+    """delta' = 1 when the weighed payload is in [low_kg, high_kg]; s_star_kg is the goal the band is built on
+    (the perceived demonstrated quantity, floored by the task), perceived_kg what the robot saw the person carry."""
+
+    perceived_kg: float
+    s_star_kg: float
+    low_kg: float
+    high_kg: float
+
+    @classmethod
+    def build(cls, perceived_kg: float, grain_kg: float, settings: QSettings) -> GoalBand:
+        s_star = max(float(perceived_kg), settings.task_min_kg + settings.task_margin_grains * grain_kg)
+        headroom = max(settings.overfill_share * s_star, settings.overfill_min_grains * grain_kg)
+        return cls(float(perceived_kg), s_star, s_star - grain_kg, s_star + headroom)
+
+    def contains(self, mass_kg: float) -> bool:
+        return self.low_kg <= mass_kg <= self.high_kg
+
+    def to_json(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -117,6 +169,7 @@ class ScoopQLearner:
         self.goal_kg = float(goal_kg)
         self.grain_kg = float(grain_kg)
         self.seed = int(seed)
+        self.band = GoalBand.build(goal_kg, grain_kg, settings)
         self.q = np.zeros((settings.waypoints, len(settings.actions)))
         self.visits = np.zeros_like(self.q, dtype=int)
         # greedy ties go to the smallest change: a stable sort of the actions by |a|
@@ -150,8 +203,8 @@ class ScoopQLearner:
 
     # ------------------------------------------------------------------ learning
     def reached(self, record: TrialRecord) -> bool:
-        """delta': the weighed payload is at least s* minus one grain."""
-        return record.weighed_kg >= self.goal_kg - self.grain_kg
+        """delta': the weighed payload is inside the goal band of s*."""
+        return self.band.contains(record.weighed_kg)
 
     def rewards(self, record: TrialRecord) -> np.ndarray:
         s = self.settings
@@ -167,11 +220,17 @@ class ScoopQLearner:
             raise ValueError(f"trial {record.trial}: {len(record.actions)} actions and "
                              f"{len(record.waypoint_work_j)} works for {s.waypoints} waypoints")
         r = self.rewards(record)
+        lam = s.trace_lambda
+        ret = 0.0  # the lambda-return from the waypoint after k (0 after the last: the terminal state)
         for k in reversed(range(s.waypoints)):
             a = record.actions[k]
-            future = 0.0 if k == s.waypoints - 1 else s.gamma * float(self.q[k + 1].max())
-            self.q[k, a] += s.alpha * (r[k] + future - self.q[k, a])
+            if k == s.waypoints - 1:
+                future = 0.0
+            else:
+                future = s.gamma * ((1.0 - lam) * float(self.q[k + 1].max()) + lam * ret)
+            ret = r[k] + future
             self.visits[k, a] += 1
+            self.q[k, a] += s.learning_rate(self.visits[k, a]) * (ret - self.q[k, a])
         return r
 
     def batches(self, trials: int) -> list[range]:

@@ -41,7 +41,6 @@ from ..outputs import atomic_output
 from .model import LAWS, LI2013, ZHANG2014, LiLaw, RFTModel, make_law, scoop_model, scoop_plates
 
 CALIBRATION_FORMAT = "oneshot-lerobot rft calibration v1"
-CALIBRATION_FILE = "rft_calibration.json"
 DEFAULT_CALIBRATION = Path(__file__).resolve().parent / "default_calibration.json"
 
 CONTROL_PERIOD = 1.0 / 30.0  # s, one env step (constants.CONTROL_RATE)

@@ -45,7 +45,9 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     assert [t.name for t in tables] == ["scoop_container"] and tables[0].table.shape == (5, 5)
     assert tables[0].episodes == TRIALS and np.any(tables[0].table != 0)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
-    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0 and report["filled_at_kg"] < report["goal_kg"]
+    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0
+    band = report["goal_band"]
+    assert band["low_kg"] < band["s_star_kg"] < band["high_kg"] and band["s_star_kg"] >= band["perceived_kg"]
     assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
     for plot in ("learning.png", "pitch_profiles.png"):
         assert (tuned.out / pf.SELFEVAL_DIR / plot).stat().st_size > 1000
@@ -116,3 +118,35 @@ def test_a_policy_without_a_scoop_and_a_foreign_q_table_are_refused(policy, tune
     with pytest.raises(pf.QTableMismatchError):
         self_evaluate(foreign, tmp_path / "out2", trials=1, progress=False)
     assert not (tmp_path / "out1").exists() and not (tmp_path / "out2").exists()
+
+
+def test_rft_calibrate_fits_drags_into_the_policy_folder_and_self_eval_bootstraps_from_it(policy, tmp_path, capsys):
+    import shutil
+
+    from oneshot_lerobot.cli import main
+    from oneshot_lerobot.evaluation.selfeval import rft_calibration
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+    from oneshot_lerobot.rft.calibration import RFTCalibration
+
+    folder = tmp_path / "P"
+    shutil.copytree(policy, folder)
+    assert rft_calibration(folder)[1].startswith("shipped default")
+    argv = ["rft-calibrate", "--policy", str(folder), "--balls", "150", "--pitches", "0.0", "0.35", "0.7",
+            "--depths", "0.004", "0.008", "--quiet"]
+    assert main(argv) == 0
+    cal = RFTCalibration.load(folder / pf.RFT_CALIBRATION_FILE)
+    assert len(cal.runs) == 6 and cal.preferred in cal.laws
+    assert all(run.mean_drag > 0 for run in cal.runs)  # the bed held every drag back
+    deeper = [r.mean_drag for r in cal.runs if r.depth == 0.008]
+    shallower = [r.mean_drag for r in cal.runs if r.depth == 0.004]
+    assert np.median(deeper) > np.median(shallower)  # resistance grows with depth, as RFT says
+    loaded, source = rft_calibration(folder)
+    assert source == str(folder / pf.RFT_CALIBRATION_FILE) and loaded.preferred == cal.preferred
+    capsys.readouterr()
+    for bad in (argv, ["rft-calibrate", "--policy", str(folder), "--pitches", "0.1", "--depths", "0.004",
+                       "--overwrite"]):
+        before = (folder / pf.RFT_CALIBRATION_FILE).read_bytes()
+        assert main(bad) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("oneshot rft-calibrate: error:"), err
+        assert (folder / pf.RFT_CALIBRATION_FILE).read_bytes() == before

@@ -9,7 +9,7 @@ import pytest
 from oneshot_lerobot.learning.qlearning import QSettings, ScoopQLearner, TrialRecord, converged_trial, replay
 
 GRAIN = 0.00411
-GOAL = 0.050
+GOAL = 0.080  # kg, above the task's floor (40 g + 3 grains)
 
 
 def _learner(**changes) -> ScoopQLearner:
@@ -17,27 +17,67 @@ def _learner(**changes) -> ScoopQLearner:
 
 
 def test_one_update_matches_the_paper_rule_computed_by_hand():
-    s = QSettings(alpha=0.5, gamma=0.9, effort_scale_j=0.5, joint_weight=0.0)
+    s = QSettings(alpha=0.3, gamma=0.9, effort_scale_j=0.5, joint_weight=0.0, trace_lambda=0.0)
     learner = ScoopQLearner(s, np.zeros(5), GOAL, GRAIN)
     record = TrialRecord(0, (2, 2, 1, 3, 4), (0.1, 0.2, 0.1, 0.05, 0.05), weighed_kg=GOAL, joint_work_j=50.0)
     rewards = learner.update(record)
     expected_r = -np.array([0.1, 0.2, 0.1, 0.05, 0.05]) / 0.5
     expected_r[-1] += s.c1  # weighed at s*: reached
     assert np.allclose(rewards, expected_r)
-    # last waypoint first: Q[4,4] = 0.5 * r4; then Q[3,3] = 0.5 * (r3 + 0.9 * max Q[4]) with max Q[4] = Q[4,4] > 0
-    q44 = 0.5 * expected_r[4]
-    q33 = 0.5 * (expected_r[3] + 0.9 * max(q44, 0.0))
+    # first visit: alpha_1 = max(0.3, 1/1) = 1, so Q = the target; last waypoint first, unvisited entries are 0
+    q44 = expected_r[4]
+    q33 = expected_r[3] + 0.9 * max(q44, 0.0)
     assert learner.q[4, 4] == pytest.approx(q44) and learner.q[3, 3] == pytest.approx(q33)
-    assert learner.q[0, 2] == pytest.approx(0.5 * (expected_r[0] + 0.9 * max(learner.q[1].max(), 0.0)))
+    assert learner.q[0, 2] == pytest.approx(expected_r[0] + 0.9 * max(learner.q[1].max(), 0.0))
     assert np.count_nonzero(learner.q) == 5 and learner.visits.sum() == 5
+    # second visit, reached no more: alpha_2 = max(0.3, 1/2) = 0.5 towards the new target
+    miss = TrialRecord(1, record.actions, record.waypoint_work_j, weighed_kg=0.0, joint_work_j=50.0)
+    r2 = learner.update(miss)
+    assert r2[-1] == pytest.approx(expected_r[-1] - s.c1 - s.c2)
+    assert learner.q[4, 4] == pytest.approx(q44 + 0.5 * (r2[4] - q44))
+    # from the 1/alpha-th visit on the rate stays alpha
+    assert s.learning_rate(3) == pytest.approx(1 / 3) and s.learning_rate(4) == pytest.approx(0.3)
+    assert s.learning_rate(50) == pytest.approx(0.3)
 
 
-def test_the_terminal_reward_is_c1_at_s_star_minus_one_grain_and_minus_c2_below():
+def test_with_lambda_one_every_waypoint_learns_the_return_the_trial_measured():
+    s = QSettings(gamma=0.9, effort_scale_j=0.5, joint_weight=0.0)
+    assert s.trace_lambda == 1.0
+    learner = ScoopQLearner(s, np.zeros(5), GOAL, GRAIN)
+    works = (0.1, 0.2, 0.1, 0.05, 0.05)
+    hit = TrialRecord(0, (2, 2, 2, 2, 2), works, weighed_kg=GOAL, joint_work_j=0.0)
+    r = learner.update(hit)
+    returns = [sum(0.9 ** (j - k) * r[j] for j in range(k, 5)) for k in range(5)]
+    assert np.allclose(learner.q[:, 2], returns)
+    # a trial that changes only waypoint 1 and misses: waypoint 1's new action carries the miss, and the
+    # waypoints whose action did not change average the hit with the miss (alpha_2 = 1/2)
+    miss = TrialRecord(1, (2, 4, 2, 2, 2), works, weighed_kg=0.0, joint_work_j=0.0)
+    r2 = learner.update(miss)
+    returns2 = [sum(0.9 ** (j - k) * r2[j] for j in range(k, 5)) for k in range(5)]
+    assert learner.q[1, 4] == pytest.approx(returns2[1]) and learner.q[1, 2] == pytest.approx(returns[1])
+    assert learner.q[0, 2] == pytest.approx(0.5 * (returns[0] + returns2[0]))
+    assert learner.greedy()[1] != 4  # the change that missed is not the greedy one
+    with pytest.raises(ValueError, match="trace_lambda"):
+        QSettings(trace_lambda=1.5)
+
+
+def test_s_star_is_reached_inside_the_goal_band_and_is_floored_by_the_task():
     learner = _learner(joint_weight=0.0)
+    band = learner.band
+    assert band.s_star_kg == pytest.approx(GOAL) and band.low_kg == pytest.approx(GOAL - GRAIN)
+    assert band.high_kg == pytest.approx(GOAL + max(0.3 * GOAL, 8 * GRAIN))
     works = (0.0,) * 5
-    at = learner.rewards(TrialRecord(0, (2,) * 5, works, GOAL - GRAIN, 0.0))
-    below = learner.rewards(TrialRecord(0, (2,) * 5, works, GOAL - GRAIN - 1e-4, 0.0))
-    assert at[-1] == pytest.approx(learner.settings.c1) and below[-1] == pytest.approx(-learner.settings.c2)
+
+    def terminal(weighed: float) -> float:
+        return float(learner.rewards(TrialRecord(0, (2,) * 5, works, weighed, 0.0))[-1])
+
+    c1, c2 = learner.settings.c1, learner.settings.c2
+    assert terminal(band.low_kg) == pytest.approx(c1) and terminal(band.low_kg - 1e-4) == pytest.approx(-c2)
+    assert terminal(band.high_kg) == pytest.approx(c1) and terminal(band.high_kg + 1e-4) == pytest.approx(-c2)
+    # a demonstration that carried less than the task's minimum: s* is the minimum plus the margin
+    low = ScoopQLearner(QSettings(), np.zeros(5), 0.020, GRAIN).band
+    assert low.perceived_kg == pytest.approx(0.020)
+    assert low.s_star_kg == pytest.approx(QSettings().task_min_kg + QSettings().task_margin_grains * GRAIN)
     with pytest.raises(ValueError, match="c2 > c1"):
         QSettings(c1=2.0, c2=1.0)
 

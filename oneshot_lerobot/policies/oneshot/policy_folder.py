@@ -61,6 +61,7 @@ OBJECTS_FILE = "objects.yaml"  # a copy of the object database `learn` used
 CAMERA_FILE = "camera.json"  # the demo camera's intrinsics and extrinsics: the policy perceives with the same model
 DEMO_GOAL_FILE = "demo_goal.json"  # what the robot saw the person carry (s* of self-evaluation), the bed's surface
 SELFEVAL_REPORT_FILE = "self_eval_report.json"  # what a self-evaluation did (oneshot self-eval)
+RFT_CALIBRATION_FILE = "rft_calibration.json"  # the robot's own RFT fit for this cell (rft.calibration); optional
 TRACKING_DIR = "tracking"
 QTABLES_DIR = "qtables"
 SELFEVAL_DIR = "selfeval"  # a self-evaluated policy's trial dataset (selfeval/rollouts) and plots
@@ -71,7 +72,7 @@ POSTPROCESSOR_NAME = "policy_postprocessor"  # lerobot.utils.constants.POLICY_PO
 
 RUNTIME_FILES = (SKILL_SEQUENCE_FILE, OBJECTS_FILE, CAMERA_FILE, TRACKED_POSES_FILE)  # required: the runtime reads them
 OPTIONAL_FILES = (CLASSIFIER_FILE, CLASSIFIER_TEXT_FILE, LEARN_REPORT_FILE, TIMELINE_FILE, DEMO_GOAL_FILE,
-                  SELFEVAL_REPORT_FILE)
+                  SELFEVAL_REPORT_FILE, RFT_CALIBRATION_FILE)
 SKILL_FOLDERS = (TRACKING_DIR, QTABLES_DIR, SELFEVAL_DIR)
 LEROBOT_FILES = (CONFIG_FILE, WEIGHTS_FILE)
 PROCESSOR_PREFIXES = (PREPROCESSOR_NAME, POSTPROCESSOR_NAME)
