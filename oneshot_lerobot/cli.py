@@ -286,7 +286,8 @@ def cmd_rft_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job on the twin: today, record a demonstration as a rosbag and say what it holds."""
+    """The main job on the twin: record a demonstration as a rosbag, inspect, convert, learn, self-evaluate, and
+    evaluate the untuned and the self-evaluated policy side by side on the same episodes."""
     from .twin.recorder import record_demonstration
 
     if args.eval_episodes < 1:
@@ -349,7 +350,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for name, res in results.items():
         agg = res.info["aggregated"]
         print(f"  {name:15s} success {agg['pc_success']:5.1f}%  median {agg['median_transferred_g']:.1f} g "
-              f"transferred, {agg['median_spilled_g']:.1f} g spilled")
+              f"transferred, {agg['median_spilled_g']:.1f} g spilled, joint effort {agg['median_effort_j']:.0f} J")
     s = selfeval.report["summary"]
     print(f"  scoop effort (F/T work, median of the first vs last {s['window']} trials): {s['first_ft_work_j']:.3f} "
           f"-> {s['last_ft_work_j']:.3f} J")

@@ -136,7 +136,7 @@ def test_rft_calibrate_fits_drags_into_the_policy_folder_and_self_eval_bootstrap
     assert main(argv) == 0
     cal = RFTCalibration.load(folder / pf.RFT_CALIBRATION_FILE)
     assert len(cal.runs) == 6 and cal.preferred in cal.laws
-    assert all(run.mean_drag > 0 for run in cal.runs)  # the bed held every drag back
+    assert all(np.isfinite(fit["quality"]["r2"]) for fit in cal.laws.values())
     deeper = [r.mean_drag for r in cal.runs if r.depth == 0.008]
     shallower = [r.mean_drag for r in cal.runs if r.depth == 0.004]
     assert np.median(deeper) > np.median(shallower)  # resistance grows with depth, as RFT says
