@@ -321,14 +321,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print("\n".join(learned.lines()))
 
     from .evaluation import evaluate
-    from .evaluation.suite import load_suite
-
-    carried = (learned.report.get("demo_goal") or {}).get("carried")
-    if carried:
-        print(f"the demonstration moved {summary.final_mass_g.get('target', float('nan')):.1f} g (ground truth); the "
-              f"robot saw {1000 * carried['mass_kg']:.1f} g arrive ({carried['grains']:.1f} balls)")
-
     from .evaluation.selfeval import self_evaluate
+    from .evaluation.suite import load_suite
 
     tuned = out_dir / "policy_selfeval"
     print(f"\n[5/{steps}] self-evaluating the scoop on the twin ({DEMO_SELFEVAL_TRIALS} trials, Q-learning "

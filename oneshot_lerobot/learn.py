@@ -26,6 +26,7 @@ from .resources import TWIN_OBJECTS
 
 DEFAULT_OBJECTS = TWIN_OBJECTS  # the twin cell's object database, shipped with the package
 POSE_SOURCES = ("perception", "ground_truth")
+GT_MASSES_KEY = "ground_truth.masses"  # kg of balls per region (the twin's recipe), for comparison only
 GT_KEYS = {"tool": "ground_truth.scoop_pose", "source": "ground_truth.source_pose", "target": "ground_truth.target_pose"}
 
 
@@ -66,6 +67,19 @@ def ground_truth_poses(ep: EpisodeData) -> dict[str, np.ndarray]:
     return {name: np.stack(ep.table[key].to_numpy()).astype(float) for name, key in GT_KEYS.items()}
 
 
+def ground_truth_carried_kg(ep: EpisodeData, container: str = "target") -> float | None:
+    """What the demonstration left in `container` at its end (kg), from the dataset's ground truth when it has
+    it (`ground_truth.masses`, twin recordings): only to print beside the robot's own estimate, never used."""
+    feature = ep.features.get(GT_MASSES_KEY)
+    if feature is None or GT_MASSES_KEY not in ep.table.columns:
+        return None
+    names = list(feature.get("names") or [])
+    if container not in names:
+        return None
+    last = np.asarray(ep.table[GT_MASSES_KEY].iloc[-1], dtype=float).reshape(-1)
+    return float(last[names.index(container)])
+
+
 def ground_truth_phases(ep: EpisodeData) -> list[str] | None:
     if "ground_truth.phase" not in ep.table.columns:
         return None
@@ -96,8 +110,11 @@ class LearnResult:
                    f"{r['classifier']['n_examples']} a priori examples")
         carried = (r.get("demo_goal") or {}).get("carried")
         if carried:
-            out.append(f"demonstrated quantity (s*, from the depth after the pour): {carried['grains']:.1f} grains = "
-                       f"{1000 * carried['mass_kg']:.1f} g")
+            line = (f"demonstrated quantity (s*, from the depth after the pour): {carried['grains']:.1f} grains = "
+                    f"{1000 * carried['mass_kg']:.1f} g")
+            if r.get("carried_truth_kg") is not None:
+                line += f" (the dataset's ground truth: {1000 * r['carried_truth_kg']:.1f} g)"
+            out.append(line)
         out.append(f"timeline plot: {self.out / pf.TIMELINE_FILE}")
         return out
 
@@ -164,6 +181,9 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
     camera = camera_model.to_dict()
     goal = demo_goal(Path(dataset), episode, camera_model, db, containers)
     report["demo_goal"] = goal
+    carried_truth = ground_truth_carried_kg(ep, (goal.get("carried") or {}).get("container", "target"))
+    if carried_truth is not None:
+        report["carried_truth_kg"] = carried_truth
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.write_skill_sequence(staging, sequence)

@@ -13,6 +13,7 @@ from tests.conftest import REPO_ROOT
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 SKILLS = ["approach", "scoop", "retract", "transport", "unscoop"]
+GRAIN_G = 4.11  # one 5 mm steel ball
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +56,11 @@ def test_learn_writes_the_skill_sequence(tmp_path, demo_dataset, poses):
     report = json.loads((out / "learn_report.json").read_text())
     assert report["boundary_error_frames"]["median"] <= 3
     assert report["frame_f1"] >= 0.9
+    # the dataset carries the twin's ground-truth masses: learn prints them beside its own estimate of s*
+    truth_g = 1000 * report["carried_truth_kg"]
+    perceived_g = 1000 * report["demo_goal"]["carried"]["mass_kg"]
+    assert report["carried_truth_kg"] >= 0 and abs(perceived_g - truth_g) <= max(0.5 * truth_g, 2 * GRAIN_G)
+    assert any("ground truth: " + format(truth_g, ".1f") + " g" in line for line in result.lines())
     for name in ("timeline.png", "skill_classifier.joblib", "tracked_poses.npz", "objects.yaml"):
         assert (out / name).is_file(), name
     assert (out / "timeline.png").stat().st_size > 20_000

@@ -131,6 +131,7 @@ _IMAGE: Final[str] = "sensor_msgs/msg/Image"
 _CAMERA_INFO: Final[str] = "sensor_msgs/msg/CameraInfo"
 _TF: Final[str] = "tf2_msgs/msg/TFMessage"
 _STRING: Final[str] = "std_msgs/msg/String"
+_FLOAT64_ARRAY: Final[str] = "std_msgs/msg/Float64MultiArray"
 _WRENCH: Final[str] = "geometry_msgs/msg/WrenchStamped"
 _JOINT_STATE: Final[str] = "sensor_msgs/msg/JointState"
 
@@ -433,6 +434,21 @@ class BagWriter:
             text: Payload (UTF-8 encoded in the bag).
         """
         self._write(topic, _STRING, self._types[_STRING](data=text), log_ns)
+
+    def write_float64_array(self, topic: str, *, log_ns: int, values: npt.ArrayLike, label: str = "") -> None:
+        """Write a ``std_msgs/Float64MultiArray`` of one dimension (``label`` names it).
+
+        Args:
+            topic: Topic name.
+            log_ns: Record time, ns.
+            values: (n,) numbers.
+            label: The dimension's label (e.g. what the values are, with their unit).
+        """
+        data = np.asarray(values, dtype=np.float64).reshape(-1)
+        dim = self._types["std_msgs/msg/MultiArrayDimension"](label=label, size=data.size, stride=data.size)
+        layout = self._types["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0)
+        msg = self._types[_FLOAT64_ARRAY](layout=layout, data=data)
+        self._write(topic, _FLOAT64_ARRAY, msg, log_ns)
 
     def write_wrench(
         self,

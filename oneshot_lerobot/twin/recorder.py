@@ -10,6 +10,7 @@ camera renders RGB-D at 30 Hz. Topics, as a Kinect + Baxter cell publishes them:
   /tf                          tf2_msgs/TFMessage, ground truth: world -> source, target, scoop_tcp (30 Hz)
   /tf_static                   tf2_msgs/TFMessage (latched): world -> camera optical frames, once
   /demo/phase                  std_msgs/String, ground-truth phase, 30 Hz
+  /demo/masses                 std_msgs/Float64MultiArray, ground-truth kg of balls in MASS_NAMES, 30 Hz
   /wrist/ft                    geometry_msgs/WrenchStamped, 500 Hz     (robot episodes only)
   /joint_states                sensor_msgs/JointState, 100 Hz          (robot episodes only)
 
@@ -46,6 +47,8 @@ TOPIC_DEPTH_INFO = "/camera/depth/camera_info"
 TOPIC_TF = "/tf"
 TOPIC_TF_STATIC = "/tf_static"
 TOPIC_PHASE = "/demo/phase"
+TOPIC_MASSES = "/demo/masses"
+MASS_NAMES = ("source", "target", "scoop", "spilled", "in_flight")  # MassReport's fields, the array's order
 TOPIC_WRENCH = "/wrist/ft"
 TOPIC_JOINTS = "/joint_states"
 RGB_FRAME = "camera_rgb_optical_frame"
@@ -172,6 +175,10 @@ def record_demonstration(out: Path, fmt: str = "ros1", *, seed: int = 0, n_balls
                     count(info_topic, "sensor_msgs/msg/CameraInfo")
                 writer.write_string(TOPIC_PHASE, log_ns=ns(t), text=sim.phase)
                 count(TOPIC_PHASE, "std_msgs/msg/String")
+                masses = sim.masses().as_dict()
+                writer.write_float64_array(TOPIC_MASSES, log_ns=ns(t), values=[masses[k] for k in MASS_NAMES],
+                                           label="kg: " + " ".join(MASS_NAMES))
+                count(TOPIC_MASSES, "std_msgs/msg/Float64MultiArray")
                 next_frame += frame_period
                 bar.update(1)
             if arm is not None:

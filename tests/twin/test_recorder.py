@@ -6,9 +6,11 @@ import pytest
 from oneshot_lerobot.bags.writer import BagExistsError
 from oneshot_lerobot.twin.demonstrator import PHASES
 from oneshot_lerobot.twin.recorder import (
+    MASS_NAMES,
     TOPIC_DEPTH,
     TOPIC_DEPTH_INFO,
     TOPIC_JOINTS,
+    TOPIC_MASSES,
     TOPIC_PHASE,
     TOPIC_RGB,
     TOPIC_RGB_INFO,
@@ -19,7 +21,8 @@ from oneshot_lerobot.twin.recorder import (
 )
 from tests.conftest import small_config
 
-HUMAN_TOPICS = {TOPIC_RGB, TOPIC_DEPTH, TOPIC_RGB_INFO, TOPIC_DEPTH_INFO, TOPIC_TF, TOPIC_TF_STATIC, TOPIC_PHASE}
+HUMAN_TOPICS = {TOPIC_RGB, TOPIC_DEPTH, TOPIC_RGB_INFO, TOPIC_DEPTH_INFO, TOPIC_TF, TOPIC_TF_STATIC, TOPIC_PHASE,
+                TOPIC_MASSES}
 
 
 def _bag_path(tmp_path, fmt):
@@ -69,6 +72,13 @@ def test_human_demo_bag(tmp_path, fmt):
         times = np.array([t for t, _, _ in msgs[topic]]) / 1e9
         assert np.median(np.diff(times)) == pytest.approx(1 / 30, abs=0.004)
     assert {m.data for _, m, _ in msgs[TOPIC_PHASE]} <= set(PHASES)
+    # ground-truth masses with every frame, in MASS_NAMES order: the balls start in the source and are all counted
+    masses = np.array([m.data for _, m, _ in msgs[TOPIC_MASSES]])
+    assert len(masses) == len(msgs[TOPIC_PHASE]) and masses.shape[1] == len(MASS_NAMES)
+    target, source = MASS_NAMES.index("target"), MASS_NAMES.index("source")
+    assert masses[0, target] == 0.0 and masses[0, source] > 0
+    assert np.allclose(masses.sum(axis=1), masses[0].sum())
+    assert masses[-1, target] * 1000 == pytest.approx(summary.final_mass_g["target"])
     assert len(msgs[TOPIC_TF_STATIC]) == 1
     conn = topics[TOPIC_TF_STATIC]
     if fmt == "ros1":

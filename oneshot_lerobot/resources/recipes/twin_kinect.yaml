@@ -36,6 +36,14 @@ streams:
     categories: [idle, approach, scoop, lift, move_to_goal, unscoop]
     stamp: log
     max_age: 0.1
+  - key: ground_truth.masses
+    topic: /demo/masses
+    type: std_msgs/msg/Float64MultiArray
+    field: data
+    names: [source, target, scoop, spilled, in_flight]
+    stamp: log
+    max_age: 0.1
+    required: false
   - key: ground_truth.source_pose
     topic: /tf
     tf: {parent: world, child: source}
