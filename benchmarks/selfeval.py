@@ -56,9 +56,9 @@ def policy_for(seed: int, cache: Path) -> tuple[Path, float]:
     return root / "policy", float(json.loads(truth_file.read_text())["target_g"])
 
 
-def effort_probe(policy: Path, offsets_by_name: dict, trials: int, band, runner):
+def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal, runner):
     """Scoop F/T work and joint work of each profile on the same trial seeds, over the trials meeting s* (weighed at
-    least the goal band's low end)."""
+    least s* minus one grain)."""
     import numpy as np
 
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
@@ -74,7 +74,7 @@ def effort_probe(policy: Path, offsets_by_name: dict, trials: int, band, runner)
                          container_shift_m=suite.container_shift_m, stop_skill="retract", weigh_s=0.6,
                          tunables={"scoop": {"orientation_offsets": list(offsets)}}) for s in seeds]
         results = run_trials(jobs, runner)
-        met = [r for r in results if (r.weighed_kg or 0) >= band.low_kg]
+        met = [r for r in results if goal.reached(r.weighed_kg or 0.0)]
         scoop = [next(s for s in r.skills if s["skill"] == "scoop") for r in met]
         out[name] = {"met": len(met), "of": len(results),
                      "ft_work_j": float(np.median([s["ft_work_j"] for s in scoop])) if scoop else None,
@@ -114,7 +114,7 @@ def main() -> int:
 
     from oneshot_lerobot.evaluation.selfeval import self_evaluate
     from oneshot_lerobot.evaluation.suite import load_suite
-    from oneshot_lerobot.learning.qlearning import GoalBand, QSettings
+    from oneshot_lerobot.learning.qlearning import Goal, QSettings
     from oneshot_lerobot.parallel import RunnerConfig
     from oneshot_lerobot.perception.quantity import DEFAULT_MEDIUM
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
@@ -149,7 +149,7 @@ def main() -> int:
                                  runner=runner, overwrite=True, progress=False)
             row["converged_none"] = none.report["converged_trial"]
         probe = effort_probe(policy, {"demo": [0.0] * 5, "learned": se.report["greedy_offsets"]},
-                             args.effort_trials, GoalBand.build(goal["mass_kg"], grain, QSettings()), runner)
+                             args.effort_trials, Goal.build(goal["mass_kg"], grain, QSettings()), runner)
         row["effort"] = probe
         for name, folder in (("before", policy), ("after", tuned)):
             agg = evaluate_cached(folder, cache / str(seed) / f"eval_{name}", suite, args.workers,

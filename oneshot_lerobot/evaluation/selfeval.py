@@ -78,8 +78,8 @@ class SelfEvalResult:
         s = r["summary"]
         return [
             f"self-evaluation: {r['trials']} trials ({r['trial_kind']}), bootstrap {r['bootstrap']}, "
-            f"s* = {1000 * r['goal_band']['s_star_kg']:.1f} g (perceived {1000 * r['goal_kg']:.1f} g; reached "
-            f"when weighed in {1000 * r['goal_band']['low_kg']:.1f}-{1000 * r['goal_band']['high_kg']:.1f} g)",
+            f"s* = {1000 * r['goal']['s_star_kg']:.1f} g (perceived {1000 * r['goal_kg']:.1f} g; reached when "
+            f"weighed at least {1000 * r['goal']['filled_at_kg']:.1f} g)",
             f"base profile (rad): {np.round(r['base_offsets'], 3).tolist()}; greedy: "
             f"{np.round(r['greedy_offsets'], 3).tolist()}",
             f"first {s['window']} trials: s* reached {s['first_reached']}, scoop F/T work median "
@@ -258,7 +258,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         write_rollouts(staging / ROLLOUTS_DIR, traces, per_trial, meta, sequence.names)
         report["qtable"] = name
         report["wall_s"] = round(time.perf_counter() - t0, 1)
-        plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, learner.band)
+        plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, learner.goal)
         _plot_pitch(staging / pf.SELFEVAL_DIR / PLOTS["pitch"], spec, goal, base if bootstrap == "rft" else None,
                     greedy, rft_calibration(folder)[0])
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
@@ -277,7 +277,7 @@ def _artefact(learner: ScoopQLearner, index: int, name: str, settings: QSettings
     actions = (pf.QTableVariable("pitch_change", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
                                  values=settings.actions),)
     hyper = {**settings.to_json(), "bootstrap": bootstrap, "base_offsets_rad": [float(b) for b in base],
-             "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "goal_band": learner.band.to_json(),
+             "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "goal": learner.goal.to_json(),
              "offsets": "clip(base_offsets_rad[k] + "
              "pitch_change[argmax_a Q[k, a]], +-0.35 rad)"}
     return pf.QTableArtefact(skill=SCOOP, skill_index=index, parameter="orientation_offsets", states=states,
@@ -297,7 +297,7 @@ def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greed
         "format": SELFEVAL_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder), "out": str(out),
         "trials": trials, "trial_kind": "full trials of approach -> scoop -> retract, then weighed (not branched)",
         "bootstrap": bootstrap, "seed": seed, "settings": settings.to_json(), "goal_kg": goal_kg,
-        "goal_band": learner.band.to_json(), "demo_goal": goal, "rft_path": rft,
+        "goal": learner.goal.to_json(), "demo_goal": goal, "rft_path": rft,
         "base_offsets": list(base), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
         "converged_trial": converged_trial(greedy_history, efforts),
         "suite": suite.to_dict(), "runner": runner.describe(),
@@ -426,7 +426,7 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
 
 
 # ---------------------------------------------------------------------------------------------- plots
-def plot_learning(path: Path, per_trial: list[dict], band) -> Path:
+def plot_learning(path: Path, per_trial: list[dict], goal) -> Path:
     """Reward, scoop F/T work, weighed payload and epsilon per trial."""
     import matplotlib
 
@@ -440,7 +440,7 @@ def plot_learning(path: Path, per_trial: list[dict], band) -> Path:
     axes[1].plot(t, [p["ft_work_j"] for p in per_trial], "o-", ms=3, color="C1")
     axes[1].set_ylabel("scoop F/T work (J)")
     axes[2].plot(t, [1000 * p["weighed_kg"] for p in per_trial], "o-", ms=3, color="C2", label="weighed (F/T)")
-    axes[2].axhspan(1000 * band.low_kg, 1000 * band.high_kg, color="k", alpha=0.1, label="s* reached (goal band)")
+    axes[2].axhline(1000 * goal.filled_at_kg, color="k", ls="--", lw=1, label="s* - 1 grain (reached above)")
     axes[2].set_ylabel("scooped (g)")
     axes[2].legend(fontsize=7)
     axes[3].plot(t, [p["epsilon"] for p in per_trial], color="C3")

@@ -9,13 +9,13 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
 - **state**: s_k = (k, delta) with delta = 1 when s* is reached. During the drag delta = 0 (the wrist can weigh
   the scoop only once it is out of the bed and still), so the decision states are the K waypoints and the table
   is Q[k, a] (K x |A|); after the last waypoint the episode ends in the terminal state delta' in {0, 1}, measured
-  by weighing: the F/T payload, held still after the retract, inside the goal band of s* (`GoalBand`): at least
-  s* minus one grain and at most s* plus OVERFILL_SHARE of it (at least OVERFILL_MIN_GRAINS grains), where s* is
+  by weighing: the F/T payload, held still after the retract, at least s* minus one grain (`Goal`), where s* is
   what the robot saw the person carry (`perception.quantity`), raised to the task's own minimum transfer plus
   TASK_MARGIN_GRAINS when the person carried less (a demonstration that moved too little still teaches the motion,
-  not the quantity). Why a band and not "at least": a scoop filled far beyond the demonstration spills on the way
-  (measured on the twin: 140-150 g scooped lost 8-20 g in transport, over the task's 10 g), and the person's
-  quantity is the goal. Terminal states have value 0.
+  not the quantity). No upper bound: an earlier band (s* to s* + 30%) scored an overfilled scoop like an empty one,
+  and where the pitch steps jump past the band (demo seed 202: 30 g at the demonstration's pitch, 75-135 g one
+  step nose down) every change missed and the effort term walked the scoop nose up to empty; more fill than s*
+  costs more work, which the reward already charges. Terminal states have value 0.
 - **reward**: r_k = -W_k / EFFORT_SCALE_J, W_k the resistance work the wrist F/T measures while the drag is
   nearest waypoint k (sum |F_ext . dx|, `SkillRuntime`); the last step adds c1 delta' - c2 (1 - delta') with
   c2 > c1 > 0 and - JOINT_WEIGHT * (joint work of the trial) / JOINT_SCALE_J (the arm's sum |tau . qdot| dt).
@@ -58,8 +58,6 @@ EFFORT_SCALE_J = 0.5  # J: the F/T work that costs one unit of reward (about one
 JOINT_SCALE_J = 100.0  # J: joint work of a trial that costs JOINT_WEIGHT units
 SELFEVAL_FORMAT = "oneshot-lerobot self-evaluation v1"
 TASK_MARGIN_GRAINS = 3.0  # s* is at least the task's minimum transfer plus this many grains (lost on the way)
-OVERFILL_SHARE = 0.3  # the band's top: s* plus this share of it ...
-OVERFILL_MIN_GRAINS = 8.0  # ... and at least this many grains above s*
 
 
 @dataclass(frozen=True)
@@ -82,8 +80,6 @@ class QSettings:
     batch: int = 2  # trials choosing with the same table (run in parallel)
     task_min_kg: float = SUCCESS_MIN_TRANSFER_KG  # the task's own minimum transfer (it floors s*)
     task_margin_grains: float = TASK_MARGIN_GRAINS
-    overfill_share: float = OVERFILL_SHARE
-    overfill_min_grains: float = OVERFILL_MIN_GRAINS
 
     def __post_init__(self) -> None:
         if not self.c2 > self.c1 > 0:
@@ -113,23 +109,21 @@ class QSettings:
 
 
 @dataclass(frozen=True)
-class GoalBand:
-    """delta' = 1 when the weighed payload is in [low_kg, high_kg]; s_star_kg is the goal the band is built on
-    (the perceived demonstrated quantity, floored by the task), perceived_kg what the robot saw the person carry."""
+class Goal:
+    """delta' = 1 when the weighed payload is at least filled_at_kg (s* minus one grain); s_star_kg is the
+    perceived demonstrated quantity floored by the task, perceived_kg what the robot saw the person carry."""
 
     perceived_kg: float
     s_star_kg: float
-    low_kg: float
-    high_kg: float
+    filled_at_kg: float
 
     @classmethod
-    def build(cls, perceived_kg: float, grain_kg: float, settings: QSettings) -> GoalBand:
+    def build(cls, perceived_kg: float, grain_kg: float, settings: QSettings) -> Goal:
         s_star = max(float(perceived_kg), settings.task_min_kg + settings.task_margin_grains * grain_kg)
-        headroom = max(settings.overfill_share * s_star, settings.overfill_min_grains * grain_kg)
-        return cls(float(perceived_kg), s_star, s_star - grain_kg, s_star + headroom)
+        return cls(float(perceived_kg), s_star, s_star - grain_kg)
 
-    def contains(self, mass_kg: float) -> bool:
-        return self.low_kg <= mass_kg <= self.high_kg
+    def reached(self, mass_kg: float) -> bool:
+        return mass_kg >= self.filled_at_kg
 
     def to_json(self) -> dict[str, float]:
         return dataclasses.asdict(self)
@@ -169,7 +163,7 @@ class ScoopQLearner:
         self.goal_kg = float(goal_kg)
         self.grain_kg = float(grain_kg)
         self.seed = int(seed)
-        self.band = GoalBand.build(goal_kg, grain_kg, settings)
+        self.goal = Goal.build(goal_kg, grain_kg, settings)
         self.q = np.zeros((settings.waypoints, len(settings.actions)))
         self.visits = np.zeros_like(self.q, dtype=int)
         # greedy ties go to the smallest change: a stable sort of the actions by |a|
@@ -203,8 +197,8 @@ class ScoopQLearner:
 
     # ------------------------------------------------------------------ learning
     def reached(self, record: TrialRecord) -> bool:
-        """delta': the weighed payload is inside the goal band of s*."""
-        return self.band.contains(record.weighed_kg)
+        """delta': the weighed payload is at least s* minus one grain."""
+        return self.goal.reached(record.weighed_kg)
 
     def rewards(self, record: TrialRecord) -> np.ndarray:
         s = self.settings

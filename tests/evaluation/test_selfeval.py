@@ -46,8 +46,8 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     assert tables[0].episodes == TRIALS and np.any(tables[0].table != 0)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
     assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0
-    band = report["goal_band"]
-    assert band["low_kg"] < band["s_star_kg"] < band["high_kg"] and band["s_star_kg"] >= band["perceived_kg"]
+    goal = report["goal"]
+    assert goal["filled_at_kg"] < goal["s_star_kg"] and goal["s_star_kg"] >= goal["perceived_kg"]
     assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
     for plot in ("learning.png", "pitch_profiles.png"):
         assert (tuned.out / pf.SELFEVAL_DIR / plot).stat().st_size > 1000

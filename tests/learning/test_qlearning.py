@@ -61,21 +61,20 @@ def test_with_lambda_one_every_waypoint_learns_the_return_the_trial_measured():
         QSettings(trace_lambda=1.5)
 
 
-def test_s_star_is_reached_inside_the_goal_band_and_is_floored_by_the_task():
+def test_s_star_is_reached_at_one_grain_below_and_is_floored_by_the_task():
     learner = _learner(joint_weight=0.0)
-    band = learner.band
-    assert band.s_star_kg == pytest.approx(GOAL) and band.low_kg == pytest.approx(GOAL - GRAIN)
-    assert band.high_kg == pytest.approx(GOAL + max(0.3 * GOAL, 8 * GRAIN))
+    goal = learner.goal
+    assert goal.s_star_kg == pytest.approx(GOAL) and goal.filled_at_kg == pytest.approx(GOAL - GRAIN)
     works = (0.0,) * 5
 
     def terminal(weighed: float) -> float:
         return float(learner.rewards(TrialRecord(0, (2,) * 5, works, weighed, 0.0))[-1])
 
     c1, c2 = learner.settings.c1, learner.settings.c2
-    assert terminal(band.low_kg) == pytest.approx(c1) and terminal(band.low_kg - 1e-4) == pytest.approx(-c2)
-    assert terminal(band.high_kg) == pytest.approx(c1) and terminal(band.high_kg + 1e-4) == pytest.approx(-c2)
+    assert terminal(GOAL - GRAIN) == pytest.approx(c1) and terminal(GOAL - GRAIN - 1e-4) == pytest.approx(-c2)
+    assert terminal(3 * GOAL) == pytest.approx(c1)  # more than s* is still s* reached (its work costs)
     # a demonstration that carried less than the task's minimum: s* is the minimum plus the margin
-    low = ScoopQLearner(QSettings(), np.zeros(5), 0.020, GRAIN).band
+    low = ScoopQLearner(QSettings(), np.zeros(5), 0.020, GRAIN).goal
     assert low.perceived_kg == pytest.approx(0.020)
     assert low.s_star_kg == pytest.approx(QSettings().task_min_kg + QSettings().task_margin_grains * GRAIN)
     with pytest.raises(ValueError, match="c2 > c1"):
