@@ -27,8 +27,9 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
   was, and the one-step target would credit the fill only to the last waypoint's action and judge the others by
   their work alone (which favours the nose-up changes that empty the scoop). With the measured return each
   waypoint's Q is the mean return of the trials that took that change there. The learning rate of the n-th visit
-  of (s, a) is alpha_n = max(alpha, 1 / n): the running mean of the returns until it settles at alpha. Why: one trial's outcome is noisy (the same profile weighed 57 and 98 g on two ball beds), and a
-  constant 0.5 makes the table follow the last trial or two.
+  of (s, a) is alpha_n = max(alpha, 1 / n): the running mean of the returns until it settles at alpha. Why: one
+  trial's outcome is noisy (the same profile weighed 57 and 98 g on two ball beds), and a constant 0.5 makes the
+  table follow the last trial or two.
 - **exploration**: epsilon-greedy per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
   greedy ties go to the smallest |a| (the base profile first). Q starts at 0: far above the return of a trial that
   misses s* (about -c2) and near that of one that reaches it (c1 minus its effort), so a change that missed is
