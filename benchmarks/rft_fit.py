@@ -47,7 +47,6 @@ def main() -> None:
     from oneshot_lerobot.resources import TWIN_OBJECTS
     from oneshot_lerobot.rft.calibration import (
         DEFAULT_CALIBRATION,
-        BedSite,
         drag,
         fit_calibration,
         predicted_drag,
@@ -55,17 +54,15 @@ def main() -> None:
         quality,
     )
     from oneshot_lerobot.rft.model import LAWS, LiLaw, RFTModel, scoop_dimensions, scoop_plates
-    from oneshot_lerobot.twin.config import TwinConfig
+    from oneshot_lerobot.twin.config import TwinConfig, source_bed_site
     from oneshot_lerobot.twin.env import make_env
 
     t0 = time.perf_counter()
     db = load_objects(TWIN_OBJECTS)
     dims = scoop_dimensions(db)
-    src = db["source"].dimensions
     cfg = TwinConfig(n_balls=args.balls)
     env = make_env(cfg, obs_type="state", render_mode=None, max_episode_steps=100_000)
-    site = BedSite((cfg.source.position[0], cfg.source.position[1], cfg.source.wall), src["inner_length"],
-                   src["inner_width"])
+    site = source_bed_site(cfg, db["source"].dimensions)
     probe_model = RFTModel(scoop_plates(dims), LiLaw())  # its geometry plans the drags
     surface = probe_surface(env, site, probe_model, seed=args.seed)
     site = site.with_surface(surface)

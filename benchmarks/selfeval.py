@@ -62,17 +62,16 @@ def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal, runner)
     import numpy as np
 
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.selfeval import scoop_trial_job
     from oneshot_lerobot.evaluation.suite import load_suite
-    from oneshot_lerobot.evaluation.trials import TrialJob, run_trials
+    from oneshot_lerobot.evaluation.trials import run_trials
 
     suite = load_suite()
     twin = nominal_twin(policy)
     seeds = [900_000 + i for i in range(trials)]
     out = {}
     for name, offsets in offsets_by_name.items():
-        jobs = [TrialJob(str(policy), twin, seed=s, n_balls=suite.ball_count_for(s),
-                         container_shift_m=suite.container_shift_m, stop_skill="retract", weigh_s=0.6,
-                         tunables={"scoop": {"orientation_offsets": list(offsets)}}) for s in seeds]
+        jobs = [scoop_trial_job(policy, twin, suite, s, offsets) for s in seeds]
         results = run_trials(jobs, runner)
         met = [r for r in results if goal.reached(r.weighed_kg or 0.0)]
         scoop = [next(s for s in r.skills if s["skill"] == "scoop") for r in met]

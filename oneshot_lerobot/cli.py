@@ -242,9 +242,9 @@ def cmd_rft_calibrate(args: argparse.Namespace) -> int:
     from .outputs import refuse_existing
     from .perception.objects import load_objects
     from .policies.oneshot import policy_folder as pf
-    from .rft.calibration import BedSite, calibrate
+    from .rft.calibration import calibrate
     from .rft.model import scoop_dimensions
-    from .twin.config import TwinConfig
+    from .twin.config import TwinConfig, source_bed_site
     from .twin.env import make_env
 
     if args.balls < 1:
@@ -257,11 +257,8 @@ def cmd_rft_calibrate(args: argparse.Namespace) -> int:
     out = folder / pf.RFT_CALIBRATION_FILE
     refuse_existing(out, overwrite=args.overwrite, what="RFT calibration")
     db = load_objects(folder / pf.OBJECTS_FILE)
-    src = db["source"].dimensions
     cfg = TwinConfig(n_balls=args.balls)
-    # the twin stands in for the cell: the source container's floor is where the twin placed it
-    site = BedSite((cfg.source.position[0], cfg.source.position[1], cfg.source.wall), src["inner_length"],
-                   src["inner_width"])
+    site = source_bed_site(cfg, db["source"].dimensions)
     env = make_env(cfg, obs_type="state", render_mode=None, max_episode_steps=100_000)
     from tqdm import tqdm
 

@@ -131,15 +131,15 @@ def rft_calibration(folder: Path):
     return default_calibration(), "shipped default (fitted on the twin)"
 
 
-def rft_base(spec, goal: dict, folder: Path) -> tuple[tuple[float, ...], dict]:
-    """The least-resistance path's offsets over the scoop's relative trajectory and the measured bed surface."""
+def rft_base(spec, goal: dict, calibration, source: str) -> tuple[tuple[float, ...], dict]:
+    """The least-resistance path's offsets over the scoop's relative trajectory and the measured bed surface, under
+    `calibration` (from `source`, recorded in the result)."""
     from ..rft.path import least_resistance_path, path_from_relative_trajectory
 
     surface = goal.get("bed_surface_m")
     if surface is None:
         raise SelfEvalError("the bed's surface height was not measured in the demonstration (demo_goal.json): "
                             "use --bootstrap none")
-    calibration, source = rft_calibration(folder)
     model = calibration.model()
     positions, quats = path_from_relative_trajectory(np.asarray(spec.relative_trajectory, float))
     result = least_resistance_path(model, positions, quats, float(surface) + calibration.surface_offset(),
@@ -150,6 +150,18 @@ def rft_base(spec, goal: dict, folder: Path) -> tuple[tuple[float, ...], dict]:
 # ---------------------------------------------------------------------------------------------- running
 def trial_seed(seed: int, trial: int) -> int:
     return TRIAL_SEED_BASE + seed * TRIAL_SEEDS_PER_RUN_SEED + trial
+
+
+def scoop_trial_job(folder: Path, twin, suite: EvalSuite, seed: int, offsets, *, trace: bool = False):
+    """One self-evaluation trial: approach -> scoop (with these `orientation_offsets`) -> retract on the episode
+    `seed` draws from `suite`, then the tool held still WEIGH_S and weighed. Anything that compares profiles the
+    way self-evaluation judges them (the effort benchmark) builds its trials here."""
+    from .trials import TrialJob
+
+    return TrialJob(str(folder), twin, seed=seed, n_balls=suite.ball_count_for(seed),
+                    container_shift_m=suite.container_shift_m, stop_skill="retract",
+                    tunables={SCOOP: {"orientation_offsets": list(offsets)}}, weigh_s=WEIGH_S, trace=trace,
+                    max_steps=suite.max_episode_steps)
 
 
 def _scoop_entry(result, index: int) -> dict:
@@ -167,7 +179,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     """Self-evaluate the policy folder `policy` into a new policy folder `out` (see the module docstring)."""
     from .evaluator import nominal_twin
     from .runner import _worker_init
-    from .trials import TrialJob, describe_trial, run_trial
+    from .trials import describe_trial, run_trial
 
     t0 = time.perf_counter()
     if trials < 1:
@@ -187,7 +199,9 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     settings = settings or QSettings()
     from ..perception.quantity import DEFAULT_MEDIUM
 
-    base, rft = (rft_base(spec, goal, folder) if bootstrap == "rft" else ((0.0,) * settings.waypoints, None))
+    calibration, calibration_source = rft_calibration(folder)
+    base, rft = (rft_base(spec, goal, calibration, calibration_source) if bootstrap == "rft"
+                 else ((0.0,) * settings.waypoints, None))
     learner = ScoopQLearner(settings, base, goal_kg, DEFAULT_MEDIUM.grain_mass_kg, seed)
     suite = suite or load_suite()
     twin = nominal_twin(folder)
@@ -208,10 +222,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
                 jobs = []
                 for t in batch:
                     s = trial_seed(seed, t)
-                    jobs.append(TrialJob(str(folder), twin, seed=s, n_balls=suite.ball_count_for(s),
-                                         container_shift_m=suite.container_shift_m, stop_skill="retract",
-                                         tunables={SCOOP: {"orientation_offsets": learner.offsets(chosen[t])}},
-                                         weigh_s=WEIGH_S, trace=True, max_steps=suite.max_episode_steps))
+                    jobs.append(scoop_trial_job(folder, twin, suite, s, learner.offsets(chosen[t]), trace=True))
                 for t, result in zip(batch, session.run(jobs)):
                     entry = _scoop_entry(result, index)
                     record = TrialRecord(t, tuple(int(a) for a in chosen[t]),
@@ -260,7 +271,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         report["wall_s"] = round(time.perf_counter() - t0, 1)
         plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, learner.goal)
         _plot_pitch(staging / pf.SELFEVAL_DIR / PLOTS["pitch"], spec, goal, base if bootstrap == "rft" else None,
-                    greedy, rft_calibration(folder)[0])
+                    greedy, calibration)
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         from ..learn import _write_lerobot_files
 

@@ -190,3 +190,14 @@ def _boxes_overlap(a: ContainerConfig, b: ContainerConfig) -> bool:
 
 
 DEFAULT_CONFIG = TwinConfig()
+
+
+def source_bed_site(cfg: TwinConfig, source_dimensions: dict, surface_z: float | None = None):
+    """Where the twin's ball bed is, as RFT calibration drags need it (`rft.calibration.BedSite`): the source
+    container's inner-floor centre where `cfg` places it, its inner size from the object database's
+    `source_dimensions`, and the surface height when known (None: the drags find it by touch). The twin stands in
+    for the cell here: on a robot this comes from perception."""
+    from ..rft.calibration import BedSite
+
+    return BedSite((cfg.source.position[0], cfg.source.position[1], cfg.source.wall),
+                   source_dimensions["inner_length"], source_dimensions["inner_width"], surface_z)

@@ -12,7 +12,6 @@ from oneshot_lerobot.geometry import yaw_pitch_quat
 from oneshot_lerobot.perception.objects import load_objects
 from oneshot_lerobot.resources import TWIN_OBJECTS
 from oneshot_lerobot.rft.calibration import (
-    BedSite,
     CalibrationError,
     DragRun,
     RFTCalibration,
@@ -85,16 +84,14 @@ def test_calibration_artefact_round_trips(tmp_path):
 
 
 def test_one_real_drag_through_a_tiny_twin_bed():
-    from oneshot_lerobot.twin.config import TwinConfig
+    from oneshot_lerobot.twin.config import TwinConfig, source_bed_site
     from oneshot_lerobot.twin.env import make_env
 
     cfg = TwinConfig(n_balls=90)
     env = make_env(cfg, obs_type="state", render_mode=None, max_episode_steps=100_000)
     try:
-        src = DB["source"].dimensions
-        floor = cfg.source.wall
-        site = BedSite((cfg.source.position[0], cfg.source.position[1], floor), src["inner_length"],
-                       src["inner_width"], surface_z=floor + 2 * cfg.ball_radius)  # one layer of balls
+        site = source_bed_site(cfg, DB["source"].dimensions,
+                               surface_z=cfg.source.wall + 2 * cfg.ball_radius)  # one layer of balls
         run = drag(env, site, RFTModel(PLATES, LiLaw()), pitch=0.3, depth=0.006, seed=1)
     finally:
         env.close()

@@ -671,14 +671,15 @@ __all__ = [
     "CAMERA_FILE", "CLASSIFIER_FILE", "CLASSIFIER_TEXT_FILE", "CONFIG_FILE", "FORMAT_VERSION", "LEARN_REPORT_FILE",
     "LEROBOT_FILES", "OBJECTS_FILE", "OPTIONAL_FILES", "POSTPROCESSOR_NAME", "PREPROCESSOR_NAME",
     "PROCESSOR_PREFIXES", "QTABLES_DIR", "QTABLE_FORMAT", "RELEARN", "RUNTIME_FILES", "SKILL_FOLDERS",
-    "SKILL_SEQUENCE_FILE", "SKILL_SEQUENCE_FORMAT", "DEMO_GOAL_FILE", "SELFEVAL_DIR", "SELFEVAL_REPORT_FILE", "TIMELINE_FILE", "TRACKED_POSES_FILE", "TRACKING_DIR",
-    "WEIGHTS_FILE",
+    "SKILL_SEQUENCE_FILE", "SKILL_SEQUENCE_FORMAT", "DEMO_GOAL_FILE", "RFT_CALIBRATION_FILE", "SELFEVAL_DIR",
+    "SELFEVAL_REPORT_FILE", "TIMELINE_FILE", "TRACKED_POSES_FILE", "TRACKING_DIR", "WEIGHTS_FILE",
     # errors
     "PolicyFolderError", "QTableIntegrityError", "QTableMismatchError",
     # the folder
     "RuntimeFiles", "check_format_version", "check_policy_folder", "copy_policy_files", "demo_tool_poses",
     "folder_entries", "has_preprocessor", "missing_files", "policy_mode", "read_camera", "read_policy_config",
-    "read_demo_goal", "read_runtime_files", "read_skill_sequence", "write_demo_goal", "read_skill_sequence_json", "read_tracked_poses",
+    "read_demo_goal", "read_runtime_files", "read_skill_sequence", "read_skill_sequence_json", "read_tracked_poses",
+    "write_demo_goal",
     "resolve_policy_folder", "skill_names", "tracked_objects", "write_camera", "write_skill_sequence",
     "write_tracked_poses",
     # Q-tables
