@@ -32,6 +32,7 @@ from ..geometry import (
     quat_conj,
     quat_from_rotvec,
     quat_mul,
+    quat_to_matrix,
     rotation_angle,
     rotation_error,
     rotvec_from_quat,
@@ -60,8 +61,14 @@ class SkillGains:
     SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
     SCOOP_TIME_SCALE: float = 1.5  # the robot drags slower than the person did: the balls have time to flow in
     SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
-    UNSCOOP_TIME_SCALE: float = 2.5  # a robot pours slower than the person did: balls trickle off the lip (at
-    # 1.6x some still cleared the far wall of a shifted target)
+    UNSCOOP_TIME_SCALE: float = 4.0  # a robot pours slower than the person did: the payload starts to slide at a
+    # smaller tilt and trickles off the lip (at 2.5x a 90 g payload left at once and bounced over the far wall)
+    POUR_LIP_CLEARANCE: float = 0.01  # m: at the pour's peak the scoop's lowest point this far above the goal
+    # container's rim (lowered, in proportion to the tilt, where the demonstration poured higher); < 0: as demonstrated
+    TRANSPORT_TIME_SCALE: float = 3.0  # the robot carries the loaded scoop slower than the person did (about 0.7 m/s)
+    CARRY_LIP_ELEVATION: float = 0.3  # rad: the scoop's lip at least this far above its back while carried, so what is
+    # heaped above the walls rolls back, not off the open front (the demonstrations carried at 0.07-0.14); < 0: as
+    # demonstrated
     FILLED_MIN_MASS: float = 0.010  # kg: s* "filled" holds above this payload
     EMPTY_MAX_MASS: float = 0.004  # kg: s* "empty" holds below this payload (about one ball)
     EMPTY_HOLD_TIME: float = 0.3  # s the payload must stay below EMPTY_MAX_MASS
@@ -241,6 +248,22 @@ class Transport(Skill):
 
     name = "transport"
 
+    def time_scale(self, gains) -> float:
+        return gains.TRANSPORT_TIME_SCALE / gains.SPEED_SCALE
+
+    def world_path(self, ctx):
+        """Carried with the lip at least CARRY_LIP_ELEVATION above the back (a pitch about the tool's y axis), so
+        what is heaped above the walls rolls back into the bowl rather than off the open front."""
+        pos, quats = super().world_path(ctx)
+        least = ctx.gains.CARRY_LIP_ELEVATION
+        if least < 0:
+            return pos, quats
+        out = []
+        for q in quats:
+            elevation = math.asin(float(np.clip(quat_to_matrix(q)[2, 0], -1.0, 1.0)))
+            out.append(quat_mul(q, yaw_pitch_quat(0.0, -(least - elevation))) if elevation < least else q)
+        return pos, np.stack(out)
+
 
 class Grasp(Skill):
     """Reach the grasp pose. On the twin the scoop is fixed in the hand, so grasping is reaching the pose."""
@@ -390,6 +413,36 @@ class Unscoop(Skill):
         peak = float(tilt.max())
         weight = tilt / peak if peak > 0 else np.ones(len(quats))
         return pos, np.stack([quat_mul(q, yaw_pitch_quat(0.0, offset * w)) for q, w in zip(quats, weight)])
+
+    def world_path(self, ctx):
+        pos, quats = super().world_path(ctx)
+        return self.lower_pour(ctx, pos, quats)
+
+    def lower_pour(self, ctx, pos, quats):
+        """Lower the pour, in proportion to the tilt, until the scoop's lowest point at the peak is
+        POUR_LIP_CLEARANCE above the goal container's rim: steel balls dropped from higher bounce over its walls."""
+        clearance = ctx.gains.POUR_LIP_CLEARANCE
+        db = ctx.world.estimator.objects
+        if clearance < 0 or self.reference not in db:
+            return pos, quats
+        dims = db[self.reference].dimensions
+        tool = next((o for o in db if o.shape == "scoop"), None)
+        if tool is None or "inner_height" not in dims:
+            return pos, quats
+        d = tool.dimensions
+        L, W, H, w = (float(d[k]) for k in ("bowl_length", "bowl_width", "wall_height", "wall"))
+        hull = np.array([[x, y, z] for x in (-L / 2 - w, L / 2) for y in (-W / 2 - w, W / 2 + w) for z in (-w, H)])
+        origin, rot = ctx.world.frame(self.reference)
+        rim_z = float(origin[2] + rot[2, 2] * float(dims["inner_height"]))
+        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
+        k = int(np.argmax(tilt))
+        lowest = float(pos[k, 2] + np.min(hull @ quat_to_matrix(quats[k])[2]))
+        drop = lowest - (rim_z + clearance)
+        if drop <= 0 or tilt[k] <= 0:
+            return pos, quats
+        pos = pos.copy()
+        pos[:, 2] -= drop * tilt / tilt[k]
+        return pos, quats
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)

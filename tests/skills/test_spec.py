@@ -12,6 +12,7 @@ from oneshot_lerobot.geometry import (
     pose_to_xyzw,
     quat_conj,
     quat_mul,
+    quat_to_matrix,
     rotation_angle,
     rotvec_from_quat,
     yaw_pitch_quat,
@@ -155,3 +156,53 @@ def test_skills_take_specs_not_dicts():
     assert [type(s).__name__ for s in skills] == ["Approach", "Scoop", "Transition", "Unscoop"]
     assert isinstance(skills[2], Transition) and skills[2].name == "grasp"
     assert np.array_equal(skills[1].relative, seq.skills[1].relative_trajectory)
+
+
+def _lip_elevation(q: np.ndarray) -> float:
+    return math.asin(float(quat_to_matrix(q)[2, 0]))
+
+
+def test_transport_carries_the_scoop_with_its_lip_raised():
+    from oneshot_lerobot.skills.library import Skill, Transport
+
+    ctx = _context()
+    least = ctx.gains.CARRY_LIP_ELEVATION
+    spec = SkillSpec.from_json(_entry("transport", pitch_end=-0.6))  # lip level at the start, 0.6 rad up at the end
+    demo_pos, demo_quat = Skill.world_path(Transport(spec, FPS), ctx)  # the path as demonstrated
+    pos, quat = Transport(spec, FPS).world_path(ctx)
+    assert np.array_equal(pos, demo_pos)
+    elevations = np.array([_lip_elevation(q) for q in quat])
+    assert elevations.min() == pytest.approx(least, abs=1e-9)
+    assert _lip_elevation(demo_quat[0]) == pytest.approx(0.0, abs=1e-9)  # it was carried level: raised
+    raised = np.array([_lip_elevation(q) for q in demo_quat]) < least
+    assert raised.any() and not raised.all()
+    assert np.array_equal(quat[~raised], demo_quat[~raised])  # what the person carried higher is left alone
+    for q, q0 in zip(quat[raised], demo_quat[raised]):  # raised by a pitch about the tool's own y axis, nothing else
+        assert _pitch_between(q, q0)[[0, 2]] == pytest.approx([0.0, 0.0], abs=1e-9)
+
+
+def test_unscoop_pours_from_just_above_the_rim_and_leaves_and_returns_as_demonstrated():
+    from oneshot_lerobot.skills.library import Skill, Unscoop
+
+    ctx = _context()
+    db = ctx.world.estimator.objects
+    entry = _entry("unscoop")
+    for row in entry["relative_trajectory"]["values"]:
+        row[2] += 0.1  # the person poured from high above the rim
+    spec = SkillSpec.from_json(entry)
+    demo_pos, demo_quat = Skill.world_path(Unscoop(spec, FPS), ctx)
+    pos, quat = Unscoop(spec, FPS).world_path(ctx)
+    assert np.array_equal(quat, demo_quat) and np.array_equal(pos[:, :2], demo_pos[:, :2])  # only lowered
+    tilt = np.array([rotation_angle(q, demo_quat[0]) for q in demo_quat])
+    peak = int(np.argmax(tilt))
+    dims = db["scoop"].dimensions
+    half_l, half_w, h, w = dims["bowl_length"] / 2, dims["bowl_width"] / 2, dims["wall_height"], dims["wall"]
+    hull = np.array([[x, y, z] for x in (-half_l - w, half_l) for y in (-half_w - w, half_w + w) for z in (-w, h)])
+    lowest = pos[peak, 2] + (hull @ quat_to_matrix(quat[peak])[2]).min()
+    rim = db["source"].dimensions["inner_height"]
+    assert lowest == pytest.approx(rim + ctx.gains.POUR_LIP_CLEARANCE, abs=1e-9)
+    assert pos[0, 2] == pytest.approx(demo_pos[0, 2]) and pos[-1, 2] == pytest.approx(demo_pos[-1, 2])
+    assert np.all(np.diff(demo_pos[:, 2] - pos[:, 2])[:peak] >= -1e-12)  # lowered with the tilt, never raised
+    ctx.gains.POUR_LIP_CLEARANCE = -1.0
+    again_pos, _ = Unscoop(spec, FPS).world_path(ctx)
+    assert np.array_equal(again_pos, demo_pos)  # < 0: as demonstrated
