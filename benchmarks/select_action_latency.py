@@ -6,7 +6,7 @@ skill runtime looks at the camera (`needs_image`: the first frames, visual servo
 ones; their share is printed, and the latency of the two kinds of call separately. Depth is passed packed into an
 RGB image (see processor_oneshot) so perception gets what the real cell gives it.
 
-Run:  .venv/bin/python benchmarks/select_action_latency.py [POLICY_FOLDER] [--steps 450] [--balls N] [--seed 0]
+Run:  .venv/bin/python benchmarks/select_action_latency.py [POLICY_FOLDER] [--steps 600] [--balls N] [--seed 0]
 POLICY_FOLDER defaults to out/demo/policy (written by `make demo`). Prints only; asserts nothing.
 """
 
@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 DEFAULT_POLICY = REPO / "out" / "demo" / "policy"
 LIMIT_MEDIAN_MS = 1.0  # ms, a 30 Hz loop leaves 33 ms per step; the policy's share between camera looks
-DEFAULT_STEPS = 450  # 15 s at 30 Hz, the env's default episode
+DEFAULT_STEPS = 600  # 20 s at 30 Hz, the env's default episode
 
 
 def run_episode(folder: Path, steps: int, balls: int | None, seed: int) -> dict:

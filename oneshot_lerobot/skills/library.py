@@ -43,6 +43,7 @@ from .poses import sample, smooth_trajectory
 from .spec import SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
+WEIGH_BEFORE, TILT, HOLD, RETURN = "weigh_before", "tilt", "hold", "return"  # the unscoop's phases
 GOAL, TIMEOUT = "goal", "timeout"
 
 
@@ -63,6 +64,7 @@ class SkillGains:
     SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
     UNSCOOP_TIME_SCALE: float = 4.0  # a robot pours slower than the person did: the payload starts to slide at a
     # smaller tilt and trickles off the lip (at 2.5x a 90 g payload left at once and bounced over the far wall)
+    UNSCOOP_RETURN_TIME_SCALE: float = 1.5  # the emptied scoop orients back at this fraction of the person's speed
     POUR_LIP_CLEARANCE: float = 0.01  # m: at the pour's peak the scoop's lowest point this far above the goal
     # container's rim (lowered, in proportion to the tilt, where the demonstration poured higher); < 0: as demonstrated
     TRANSPORT_TIME_SCALE: float = 3.0  # the robot carries the loaded scoop slower than the person did (about 0.7 m/s)
@@ -73,6 +75,10 @@ class SkillGains:
     EMPTY_MAX_MASS: float = 0.004  # kg: s* "empty" holds below this payload (about one ball)
     EMPTY_HOLD_TIME: float = 0.3  # s the payload must stay below EMPTY_MAX_MASS
     POUR_HOLD_TIMEOUT: float = 3.0  # s the scoop stays tilted waiting to be empty
+    POUR_STALL_TIME: float = 0.6  # s at the tilt without the payload falling by POUR_STALL_MASS: the pour is over
+    POUR_STALL_MASS: float = 0.002  # kg (half a ball)
+    POUR_WEIGH_TIME: float = 0.5  # s the tool is held still before and after the pour so the F/T reads its payload
+    POUR_WEIGH_TIMEOUT: float = 1.5  # s at most spent waiting for each of those still reads
     CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact
     GUARD_FORCE: float = 4.0  # N of contact that stops a guarded move
     GUARD_SPEED: float = 0.03  # m/s a guarded or contact move keeps going at after its path ended
@@ -394,8 +400,9 @@ class Scoop(Skill):
 
 
 class Unscoop(Skill):
-    """Tilt the scoop over the goal container as demonstrated, slower, and hold the tilt until the F/T says the scoop
-    is empty (s*: empty), then come back as demonstrated."""
+    """Weigh the payload still, tilt the scoop over the goal container as demonstrated (slower, lower), hold the tilt
+    until the F/T says the scoop is empty (s*: empty) or the payload stopped falling (a coached partial pour), come
+    back as demonstrated and weigh again: the F/T's delivered quantity is the difference of the two still reads."""
 
     name = "unscoop"
     kind = FORCE
@@ -449,40 +456,87 @@ class Unscoop(Skill):
         tilt = [np.linalg.norm(rotvec_from_quat(quat_mul(q, quat_conj(self.path_quat[0])))) for q in self.path_quat]
         self.peak = int(np.argmax(tilt))
         self.u = 0.0
+        self.phase = WEIGH_BEFORE
+        self.phase_t = 0.0
         self.held = 0.0
         self.empty_for = 0.0
-        self.emptied = False
+        self.emptied = False  # s*: empty
+        self.stalled = False  # the payload stopped falling at the tilt (a partial pour's end)
+        self._falling_ref: tuple[float, float] | None = None  # (mass, t) of the last fall by POUR_STALL_MASS
+        self.before_mass: float | None = None  # the F/T payload held still before the pour
+        self.after_mass: float | None = None  # ... and after orienting back
         self.still_mass: float | None = None  # the payload while the tilt was last held
 
     def progress(self, ctx, state) -> float:
         return self.u
 
+    @property
+    def delivered_mass(self) -> float | None:
+        """What left the scoop, as the F/T weighed it still before and after the pour (kg)."""
+        if self.before_mass is None or self.after_mass is None:
+            return None
+        return max(self.before_mass - self.after_mass, 0.0)
+
+    def _weighed(self, ctx) -> bool:
+        return ctx.payload.still_for >= ctx.gains.POUR_WEIGH_TIME
+
     def step(self, ctx, state):
         g = ctx.gains
         mass = ctx.payload.mass
-        self.empty_for = self.empty_for + ctx.dt if (mass <= g.EMPTY_MAX_MASS and ctx.payload.settled) else 0.0
-        if self.empty_for >= g.EMPTY_HOLD_TIME:
-            self.emptied = True
-        at_peak = self.u >= self.peak
-        if at_peak and not self.emptied and self.held < g.POUR_HOLD_TIMEOUT:
-            self.held += ctx.dt  # hold the tilt: the balls are still leaving
-            self.still_mass = mass  # the pose is held: the (filtered) reading is the payload
-        else:
-            self.u = min(self.u + (len(self.path_pos) - 1) * ctx.dt / self.duration, len(self.path_pos) - 1.0)
+        self.phase_t += ctx.dt
+        last = len(self.path_pos) - 1.0
+        rate = last * ctx.dt / self.duration
+        if self.phase == WEIGH_BEFORE:  # held at the start until the F/T reads the payload still
+            if self._weighed(ctx) or self.phase_t >= g.POUR_WEIGH_TIMEOUT:
+                self.before_mass = mass
+                self.phase, self.phase_t = TILT, 0.0
+        elif self.phase == TILT:
+            self.u = min(self.u + rate, float(self.peak))
+            if self.u >= self.peak:
+                self.phase, self.phase_t = HOLD, 0.0
+        elif self.phase == HOLD:  # the balls are still leaving: hold the tilt
+            self.held += ctx.dt
+            self._watch_the_fall(ctx, mass)
+            if self.emptied or self.stalled or self.held >= g.POUR_HOLD_TIMEOUT:
+                self.phase, self.phase_t = RETURN, 0.0
+        elif self.phase == RETURN:  # nothing left to trickle: orient back faster than the tilt went
+            self.u = min(self.u + rate * g.UNSCOOP_TIME_SCALE / g.UNSCOOP_RETURN_TIME_SCALE, last)
         return super().step(ctx, state)
 
+    def _watch_the_fall(self, ctx, mass: float) -> None:
+        g = ctx.gains
+        if not ctx.payload.settled:
+            return
+        self.still_mass = mass  # the pose is held: the (filtered) reading is the payload
+        self.empty_for = self.empty_for + ctx.dt if mass <= g.EMPTY_MAX_MASS else 0.0
+        if self.empty_for >= g.EMPTY_HOLD_TIME:
+            self.emptied = True
+        if self._falling_ref is None or mass < self._falling_ref[0] - g.POUR_STALL_MASS:
+            self._falling_ref = (mass, self.held)
+        elif self.held - self._falling_ref[1] >= g.POUR_STALL_TIME:
+            self.stalled = True
+
     def goal_reached(self, ctx, state, error) -> bool:
-        return self.emptied and self.u >= len(self.path_pos) - 1 and self.within_tolerance(ctx, error)
+        """Poured (empty, or the payload stopped falling at the tilt), back at the end pose, and weighed still."""
+        done = (self.phase == RETURN and (self.emptied or self.stalled) and self.u >= len(self.path_pos) - 1
+                and self.within_tolerance(ctx, error) and self._weighed(ctx))
+        if done:
+            self.after_mass = ctx.payload.mass
+        return done
 
     def timeout(self, ctx) -> float:
-        return self.duration + ctx.gains.POUR_HOLD_TIMEOUT + ctx.gains.SETTLE_TIMEOUT
+        g = ctx.gains
+        return self.duration + g.POUR_HOLD_TIMEOUT + 2 * g.POUR_WEIGH_TIMEOUT + g.SETTLE_TIMEOUT
 
     def goal_description(self, ctx) -> str:
-        return f"emptied (payload {1000 * ctx.payload.mass:.0f} g) and back to the end pose"
+        how = "emptied" if self.emptied else "poured until the payload stopped falling"
+        delivered = self.delivered_mass
+        said = "" if delivered is None else f", {1000 * delivered:.0f} g delivered by the F/T"
+        return f"{how}{said}, {1000 * ctx.payload.mass:.0f} g left, back at the end pose"
 
     def timeout_description(self, ctx, error) -> str:
-        if not self.emptied:
-            return f"the scoop still holds {1000 * ctx.payload.mass:.0f} g after {self.timeout(ctx):.1f} s"
+        if not (self.emptied or self.stalled):
+            return f"the scoop still held {1000 * ctx.payload.mass:.0f} g, falling, after {self.timeout(ctx):.1f} s"
         return super().timeout_description(ctx, error)
 
 

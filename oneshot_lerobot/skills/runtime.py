@@ -289,16 +289,22 @@ class SkillRuntime:
                 "all_goals_reached": bool(skills) and all(e["outcome"] == GOAL for e in skills)}
 
     def _ft_estimate(self) -> dict:
-        """Scooped = payload when the tool came out of the source (end of retract); delivered = what left the scoop
-        over the goal (end of transport minus end of unscoop); lost = scooped minus end of transport."""
-        by = {}
+        """What the wrist F/T says moved. Scooped = the payload when the tool came out of the source (end of
+        retract); delivered = the unscoop's two still reads, before the pour and after orienting back (the payload at
+        the end of transport minus at the end of the unscoop where a pour did not weigh); lost = scooped minus the
+        payload before the pour."""
+        by: dict[str, float] = {}
         for name, mass in self.payload_log:
             by.setdefault(name, mass)
-        scooped, carried, left = by.get("retract"), by.get("transport"), by.get("unscoop")
+        pours = [s for s in self.skills if s.name == "unscoop" and getattr(s, "before_mass", None) is not None]
+        pour = pours[0] if pours else None
+        scooped = by.get("retract")
+        carried = pour.before_mass if pour is not None else by.get("transport")
+        left = pour.after_mass if pour is not None else by.get("unscoop")
         provisional = False
         running = self.skills[self.index] if 0 <= self.index < len(self.skills) else None
         if left is None and carried is not None and getattr(running, "still_mass", None) is not None:
-            # the episode ended mid-pour (the env saw the delivery settle): what the scoop held when last still
+            # the episode ended mid-pour: what the scoop held when last still
             left, provisional = running.still_mass, True
         out: dict[str, float | None] = {"scooped_kg": scooped, "delivered_kg": None, "lost_kg": None}
         if carried is not None and left is not None:

@@ -14,8 +14,11 @@ Ground truth (masses, poses, contacts, phase) is only in `info["ground_truth"]`,
 `info["metrics"]` holds the effort so far (mechanical work of the arm's joints, sum of |tau q_dot| dt, J) and the
 episode time (s).
 
-An episode terminates when the delivery has settled (at least SUCCESS_MIN_TRANSFER in the target, the scoop empty
-and no ball in flight for SETTLED_TIME): nothing can change after that. The env itself never truncates: gymnasium's
+An episode terminates when the delivery has settled and the robot has finished: something delivered to the target,
+no ball in flight, and the tool at rest (TCP slower than REST_SPEED / REST_ANGULAR_SPEED) and upright (the scoop
+tilted less than UPRIGHT_MAX_TILT from level) for SETTLED_TIME: nothing can change after that. A pour that is held
+tilted, or a tool still orienting back, does not end the episode (the policy's last skill reads its F/T payload
+still, after orienting back); balls left in an upright scoop stay there. The env itself never truncates: gymnasium's
 `TimeLimit` does, at the registered `max_episode_steps` (`gym.make(GYM_ID, max_episode_steps=N)`), or at the
 `max_episode_steps` given to `make_env`. `info["is_success"]` is computed at every step from ground truth: at least
 SUCCESS_MIN_TRANSFER in the target container and at most SUCCESS_MAX_SPILL spilled. At an episode's end the info
@@ -44,6 +47,7 @@ the next time instead of dropping and settling the balls again (`bed_cache=False
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -53,7 +57,7 @@ from gymnasium.wrappers import TimeLimit
 
 from .. import constants
 from ..constants import CAMERA, CONTROL_RATE, GYM_ID, JOINT_NAMES
-from ..geometry import yaw_pitch_quat
+from ..geometry import quat_to_matrix, rotation_angle, yaw_pitch_quat
 from .config import TwinConfig
 from .demonstrator import START_HEIGHT
 from .state import TwinState, TwinStateError
@@ -69,8 +73,11 @@ WORKSPACE_HIGH = np.array([0.5, 0.5, 0.6])
 MAX_FORCE = 60.0  # N, |F_d| per axis
 MAX_TORQUE = 5.0  # N m
 OBS_TYPES = ("state", "pixels_agent_pos")
-DEFAULT_MAX_EPISODE_STEPS = 450  # 15 s at 30 Hz
-SETTLED_TIME = 0.5  # s: a delivery counts as settled when the scoop is empty and no ball flies for this long
+DEFAULT_MAX_EPISODE_STEPS = 600  # 20 s at 30 Hz
+SETTLED_TIME = 0.5  # s: a delivery counts as settled when the tool rests upright and no ball flies for this long
+REST_SPEED = 0.01  # m/s of the TCP below which the tool is at rest
+REST_ANGULAR_SPEED = 0.05  # rad/s
+UPRIGHT_MAX_TILT = 0.6  # rad between the scoop's z axis (out of the bowl) and the world's z: upright below this
 MAX_CAMERA_EVERY = 30  # env steps between camera frames, at most (1 s at 30 Hz)
 GRAMS_PER_KG = 1000.0
 MAX_CONTAINER_SHIFT = 0.1  # m, per axis
@@ -139,6 +146,7 @@ class ScoopingEnv(gym.Env):
         self._frames = None
         self._effort = 0.0
         self._settled_steps = 0
+        self._last_tcp = None  # (position, quaternion) after the last step: the TCP's speed
         self._start_time = 0.0
         base = (cfg or TwinConfig()).replace(operator="robot")
         self.base_cfg = base
@@ -188,6 +196,7 @@ class ScoopingEnv(gym.Env):
         self._frame_current = False
         self._effort = 0.0
         self._settled_steps = 0
+        self._last_tcp = None
         self._start_time = self.sim.time
         obs = self._observation()
         info = self._info()
@@ -232,14 +241,26 @@ class ScoopingEnv(gym.Env):
         reward = (masses.target - self._last_target_mass) * GRAMS_PER_KG  # g delivered this step
         self._last_target_mass = masses.target
         success = masses.target >= SUCCESS_MIN_TRANSFER and masses.spilled <= SUCCESS_MAX_SPILL
-        quiet = masses.scoop < 0.5 * self.base_cfg.ball_mass and masses.in_flight == 0.0
-        self._settled_steps = self._settled_steps + 1 if (quiet and masses.target >= SUCCESS_MIN_TRANSFER) else 0
+        quiet = masses.in_flight == 0.0 and masses.target > 0.0 and self._tool_at_rest_upright()
+        self._settled_steps = self._settled_steps + 1 if quiet else 0
         terminated = self._settled_steps * (1.0 / CONTROL_RATE) >= SETTLED_TIME
         info = self._info(masses)
         info["is_success"] = bool(success)
         obs = self._observation()
         info["frame_fresh"] = self.frame_fresh
         return obs, float(reward), terminated, False, info  # truncation: gymnasium's TimeLimit
+
+    def _tool_at_rest_upright(self) -> bool:
+        """The TCP moved less than REST_SPEED (and turned less than REST_ANGULAR_SPEED) over the last step and the
+        scoop is upright."""
+        pos, quat = self.sim.tcp_pose()
+        last, self._last_tcp = self._last_tcp, (np.array(pos, dtype=float), np.array(quat, dtype=float))
+        if last is None:
+            return False
+        speed = float(np.linalg.norm(self._last_tcp[0] - last[0])) * CONTROL_RATE
+        turn = rotation_angle(self._last_tcp[1], last[1]) * CONTROL_RATE
+        upright = float(quat_to_matrix(self._last_tcp[1])[2, 2]) >= math.cos(UPRIGHT_MAX_TILT)
+        return speed < REST_SPEED and turn < REST_ANGULAR_SPEED and upright
 
     def advance(self, duration: float) -> int:
         """Run physics for `duration` s with the arm's loop every step; returns the number of steps."""
@@ -351,7 +372,7 @@ class ScoopingEnv(gym.Env):
 
 # the env's own Python state that a saved state carries (besides MuJoCo's data, the sim's and the arm's)
 ENV_STATE_FIELDS = ("_substep_index", "_steps", "_last_target_mass", "_frames", "_frame_current", "frame_fresh",
-                    "_effort", "_settled_steps", "_start_time")
+                    "_effort", "_settled_steps", "_last_tcp", "_start_time")
 
 
 class EpisodeLimit(TimeLimit):

@@ -97,3 +97,23 @@ def test_bad_branches_are_refused_in_one_line(policy, full):
         run_trial(_job(policy, start_skill="unscoop"))
     with pytest.raises(TrialError, match="starts at 'unscoop'"):
         run_trial(_job(policy, start_skill="scoop", branch=full.captured))
+
+
+POUR_BALLS = 150  # enough for this policy's scoop to bring some up (40 is not)
+
+
+def test_the_episode_ends_after_the_pour_has_weighed_what_it_delivered(policy):
+    """The env does not end the episode while the unscoop still pours or orients back; the unscoop weighs the payload
+    still before the pour and after it, and that difference is what reached the target (one ball is 4.1 g here)."""
+    from oneshot_lerobot.evaluation.trials import run_trial
+
+    full = run_trial(dataclasses.replace(_job(policy), n_balls=POUR_BALLS))
+    unscoop = next(s for s in full.skills if s["skill"] == "unscoop")
+    assert full.terminated and unscoop["outcome"] == "goal", unscoop
+    assert unscoop["t_end_s"] <= full.sim_time_s
+    first = next(i for i, step in enumerate(full.trace) if step["skill"] == "unscoop")
+    after = [step["skill"] for step in full.trace[first:] if step["skill"] != "unscoop"]
+    assert set(after) <= {"done"} and len(after) < 10  # the episode ended as the last skill ended, not before
+    delivered = full.ft_estimate["delivered_kg"]
+    assert delivered is not None and not full.ft_estimate["delivered_provisional"]
+    assert full.masses["target"] > 0 and abs(delivered - full.masses["target"]) < 0.002
