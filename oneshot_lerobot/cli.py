@@ -23,7 +23,8 @@ MIN_CALIBRATION_DRAGS = 5  # one more than the constants of the larger RFT fit
 DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
-OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "rft-calibrate", "demo")
+OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "coach", "rft-calibrate", "demo")
+COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials")
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -232,6 +233,99 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
         raise UserError(f"--seed {args.seed}: a seed is 0 or more")
     result = self_evaluate(args.policy, Path(args.out), trials=args.trials, bootstrap=args.bootstrap, seed=args.seed,
                            suite=load_suite(find(args.suite, SUITES)), runner=runner, overwrite=args.overwrite, progress=not args.quiet)
+    print("\n".join(result.lines()))
+    return 0
+
+
+def _ask(prompt: str, parse, allowed: str) -> object:
+    """Ask until the answer parses; a wrong one is asked again with the allowed values."""
+    while True:
+        answer = input(prompt).strip()
+        try:
+            return parse(answer)
+        except (ValueError, OneShotError):
+            print(f"  '{answer}' is not one of {allowed}; try again")
+
+
+def _interactive_input(policy: str):
+    """The paper's dialogue: the robot asks the coach for the goal quantity, then the axis and the direction."""
+    from .evaluation.coaching import CoachInput, check_goal
+    from .learning.bandit import AXIS_DIRECTIONS, direction_sign
+
+    if not sys.stdin.isatty():
+        raise UserError("--interactive needs a terminal (stdin is not one): give --goal-g, --axis and --direction, or "
+                        "--coach FILE")
+
+    def goal(text: str) -> float:
+        value = float(text) / 1000.0
+        check_goal(policy, value)
+        return value
+
+    goal_kg = _ask("robot: how many grams should I transfer? ", goal, "a quantity in grams above 0")
+    axes = ", ".join(AXIS_DIRECTIONS)
+    axis = _ask(f"robot: along which degree of motion should I change my skill ({axes})? ",
+                lambda a: a if a in AXIS_DIRECTIONS else (_ for _ in ()).throw(ValueError(a)), axes)
+    words = ", ".join(AXIS_DIRECTIONS[axis])
+    direction = _ask(f"robot: which direction ({words})? ", lambda d: (direction_sign(axis, d), d)[1], words)
+    return CoachInput(goal_kg, "unscoop", axis, direction)
+
+
+def _scripted_input(path: str) -> dict:
+    from .yaml_files import load_yaml, reject_unknown_keys, require_mapping
+
+    data = require_mapping(load_yaml(path, what="coach script", error=UserError), where=path, what="coach script")
+    reject_unknown_keys(data, COACH_SCRIPT_KEYS, where=path)
+    if "goal_g" not in data:
+        raise UserError(f"{path}: a coach script needs goal_g (grams to transfer)")
+    return dict(data)
+
+
+def cmd_coach(args: argparse.Namespace) -> int:
+    from .evaluation.coaching import CoachInput, coach, rebuild_offline
+    from .parallel import RunnerConfig
+
+    if args.offline:
+        if not args.rollouts:
+            raise UserError("--offline rebuilds the bandit from stored trials: pass --rollouts DIR (a coach/rollouts "
+                            "folder `oneshot coach` wrote)")
+        bandit = rebuild_offline(Path(args.rollouts))
+        print(f"rebuilt offline from {args.rollouts} ({len(bandit.records)} trials, no simulator): values "
+              f"{[round(v, 3) for v in bandit.values.tolist()]}, greedy arm {bandit.greedy()} "
+              f"({bandit.arms[bandit.greedy()]:+.3f})")
+        return 0
+    if not args.policy or not args.out:
+        raise UserError("--policy and --out are required (the policy folder to coach and the new folder)")
+    settings = {"skill": args.skill, "axis": args.axis, "direction": args.direction, "trials": args.trials,
+                "method": args.method, "seed": args.seed, "full_trials": args.full_trials}
+    if args.coach:
+        script = _scripted_input(args.coach)
+        settings.update({k: v for k, v in script.items() if k != "goal_g"})
+        goal_g = float(script["goal_g"])
+    elif args.interactive:
+        request = _interactive_input(args.policy)
+        goal_g = 1000 * request.goal_kg
+        settings.update(axis=request.axis, direction=request.direction)
+    else:
+        if args.goal_g is None:
+            raise UserError("--goal-g is required (grams to transfer), or --interactive, or --coach FILE")
+        goal_g = args.goal_g
+    if int(settings["seed"]) < 0:
+        raise UserError(f"--seed {settings['seed']}: a seed is 0 or more")
+    request = CoachInput(goal_g / 1000.0, str(settings["skill"]), str(settings["axis"]), str(settings["direction"]))
+    runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+    from .evaluation.suite import load_suite
+    from .resources import find
+
+    suite = load_suite(find(args.suite, SUITES))
+
+    def say(bandit, row) -> None:
+        if args.interactive:
+            print(f"robot: trial {row['trial'] + 1}: I delivered {1000 * row['delivered_kg']:.1f} g; the goal is "
+                  f"{goal_g:g} g")
+
+    result = coach(args.policy, Path(args.out), request, trials=int(settings["trials"]), method=str(settings["method"]),
+                   seed=int(settings["seed"]), full_trials=bool(settings["full_trials"]), runner=runner, suite=suite,
+                   overwrite=args.overwrite, progress=not args.quiet, between_trials=say)
     print("\n".join(result.lines()))
     return 0
 
@@ -487,6 +581,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_self_eval)
+
+    from .evaluation.coaching import DEFAULT_COACH_TRIALS
+    from .learning.bandit import AXIS_DIRECTIONS, METHODS
+
+    p = sub.add_parser("coach", help="coach a skill to a goal quantity: a person's input, a bandit on twin trials",
+                       description="Coaching (paper section IV-B): the person gives a goal (grams to transfer) and a "
+                                   "coaching input (a skill, one of x y z roll pitch yaw, and a direction); the robot "
+                                   "tries offsets of that skill along it (discrete arms from the demonstrated pose) "
+                                   "with a bandit rewarded by what its wrist F/T weighed it deliver, until the goal is "
+                                   "met. Trials branch from one saved twin state before the coached skill (or run as "
+                                   "full episodes with --full-trials). Writes --out: the coached policy folder, "
+                                   "qtables/coach_<skill>_<axis>.{npz,json}, coach/rollouts (a LeRobot dataset, one "
+                                   "episode per trial), coach/rewards.png (expected reward per arm), "
+                                   "coach/delivered.png, coach_report.json and coach_answers.json (coach the result "
+                                   "at more goals; `oneshot eval --goal-g` interpolates between them).")
+    p.add_argument("--policy", default=None, help="policy folder to coach (e.g. the self-evaluated one)")
+    p.add_argument("--out", default=None, help="new policy folder for the coached policy")
+    p.add_argument("--goal-g", type=float, default=None, help="grams to transfer (e.g. 25)")
+    p.add_argument("--skill", default="unscoop", help="the skill to coach (default unscoop)")
+    p.add_argument("--axis", choices=tuple(AXIS_DIRECTIONS), default="pitch", help="degree of motion (default pitch)")
+    p.add_argument("--direction", default="down",
+                   help="direction along the axis: " + "; ".join(f"{a}: {'/'.join(w)}" for a, w in
+                                                                  AXIS_DIRECTIONS.items()) + "; or + / - (default down)")
+    p.add_argument("--trials", type=int, default=DEFAULT_COACH_TRIALS,
+                   help=f"trials on the twin (default {DEFAULT_COACH_TRIALS})")
+    p.add_argument("--method", choices=METHODS, default="epsilon",
+                   help="epsilon: the paper's epsilon-greedy bandit; model: a monotone fit of grams vs arm")
+    p.add_argument("--seed", type=int, default=0, help="seeds exploration and the trials' episodes (default 0)")
+    p.add_argument("--full-trials", action="store_true",
+                   help="every trial a full episode on its own bed (default: branch from one saved state)")
+    p.add_argument("--interactive", action="store_true",
+                   help="the paper's dialogue in the terminal: the robot asks for the goal, axis and direction")
+    p.add_argument("--coach", default=None, metavar="FILE",
+                   help="a scripted coach: a YAML file with goal_g and optionally " + ", ".join(COACH_SCRIPT_KEYS[1:]))
+    p.add_argument("--suite", default="default", help="suite the trials draw containers and balls from (default)")
+    _add_runner_options(p, what="trials", default_workers="1: trials run one after another, each on the last")
+    p.add_argument("--offline", action="store_true", help="rebuild the bandit from --rollouts without the simulator")
+    p.add_argument("--rollouts", default=None, help="with --offline: a coach/rollouts dataset folder")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_coach)
 
     from .rft.calibration import DEFAULT_DEPTHS, DEFAULT_PITCHES
 

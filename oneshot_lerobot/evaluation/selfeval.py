@@ -334,15 +334,20 @@ def rollout_features() -> dict[str, dict]:
     }
 
 
-def write_rollouts(root: Path, traces: list[list[dict]], per_trial: list[dict], meta: dict, skills: list[str]) -> Path:
-    """One LeRobot episode per trial (LeRobot's own writer), the learner's records in meta/selfeval.json."""
+def write_rollouts(root: Path, traces: list[list[dict]], per_trial: list[dict], meta: dict, skills: list[str], *,
+                   meta_file: str = SELFEVAL_META_FILE, repo_id: str = "local/oneshot_selfeval",
+                   task: str = "self-evaluation of the scoop: fill to s* with the least effort",
+                   description: str = "Self-evaluation trials of a one-shot policy on the MuJoCo twin (`oneshot "
+                                      "self-eval`)", tags: tuple[str, ...] = ("self-evaluation", "mujoco-twin"),
+                   provenance: list[str] | None = None) -> Path:
+    """One LeRobot episode per trial (LeRobot's own writer), the learner's records in `meta_file`. Per trial row:
+    `reward` (at its last frame) and `reached` (success at its last frame)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from ..dataset_io.writing import write_dataset_card
     from .rollout_dataset import NO_SKILL, skill_vocabulary
 
     vocab = skill_vocabulary(skills)
-    repo_id = "local/oneshot_selfeval"
     ds = LeRobotDataset.create(repo_id, int(CONTROL_RATE), rollout_features(), root=root, robot_type="baxter_twin",
                                use_videos=False)
     for trace, row in zip(traces, per_trial):
@@ -356,16 +361,14 @@ def write_rollouts(root: Path, traces: list[list[dict]], per_trial: list[dict], 
                           DONE: np.array([last]), SUCCESS: np.array([bool(row["reached"]) and last]),
                           SKILL_INDEX: np.array([vocab.index(step["skill"]) if step["skill"] in vocab else NO_SKILL],
                                                 np.int64),
-                          "task": "self-evaluation of the scoop: fill to s* with the least effort"})
+                          "task": task})
         ds.save_episode()
     ds.finalize()
-    (root / SELFEVAL_META_FILE).write_text(json.dumps({**meta, "skill_vocabulary": vocab}, indent=1,
-                                                      default=json_default))
-    write_dataset_card(root, repo_id=repo_id, provenance=[f"policy: `{meta['policy']}`, bootstrap {meta['bootstrap']}",
-                                                          f"learner records in `{SELFEVAL_META_FILE}`"],
-                       description=f"Self-evaluation trials of a one-shot policy on the MuJoCo twin "
-                                   f"(`oneshot self-eval`): {len(per_trial)} episode(s), one per trial.",
-                       tags=("self-evaluation", "mujoco-twin"))
+    (root / meta_file).write_text(json.dumps({**meta, "skill_vocabulary": vocab}, indent=1, default=json_default))
+    if provenance is None:
+        provenance = [f"policy: `{meta['policy']}`, bootstrap {meta['bootstrap']}", f"learner records in `{meta_file}`"]
+    write_dataset_card(root, repo_id=repo_id, provenance=provenance,
+                       description=f"{description}: {len(per_trial)} episode(s), one per trial.", tags=tags)
     return root
 
 

@@ -40,7 +40,7 @@ from ..geometry import (
     yaw_pitch_quat,
 )
 from .poses import sample, smooth_trajectory
-from .spec import SCOOP_WAYPOINTS, SkillSpec
+from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
 WEIGH_BEFORE, TILT, HOLD, RETURN = "weigh_before", "tilt", "hold", "return"  # the unscoop's phases
@@ -140,7 +140,19 @@ class Skill:
         ref_quat = ctx.world.objects[self.reference].pose[3:]
         pos = origin + rel_pos @ rot.T
         quats = np.stack([quat_mul(ref_quat, q) for q in rel_quat])
-        return self.tune_path(pos, quats)
+        pos, quats = self.tune_path(pos, quats)
+        return self.coach_path(ctx, pos, quats)
+
+    def coach_path(self, ctx: SkillContext, pos: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The coach's offsets (`coach_<axis>` tunables) applied to the whole path: a move along the reference
+        object's axes, a turn about the tool's own axes. None set: the path as it is."""
+        offsets = self.spec.coach_offsets()
+        if not offsets:
+            return pos, quats
+        _, rot = ctx.world.frame(self.reference)
+        move = sum((offsets.get(axis, 0.0) * rot[:, i] for i, axis in enumerate(COACH_TRANSLATIONS)), np.zeros(3))
+        turn = coach_rotation(offsets)
+        return pos + move, np.stack([quat_mul(q, turn) for q in quats])
 
     def tune_path(self, pos: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The world path with this skill's tunable parameters applied; a skill with none keeps it as it is."""
@@ -226,6 +238,17 @@ class Skill:
         self.outcome = outcome
         self.reason = reason
         self.t_end = self.t_start + self.t if self.t_start is not None else None
+
+
+def coach_rotation(offsets: dict[str, float], scale: float = 1.0) -> np.ndarray:
+    """The quaternion of the coached turn (roll, pitch, yaw about the tool's own x, y, z, applied in that order),
+    each angle times `scale`."""
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for i, axis in enumerate(COACH_ROTATIONS):
+        angle = scale * offsets.get(axis, 0.0)
+        if angle:
+            q = quat_mul(q, quat_from_rotvec(angle * np.eye(3)[i]))
+    return q
 
 
 def pitch_along(quats: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -424,6 +447,23 @@ class Unscoop(Skill):
     def world_path(self, ctx):
         pos, quats = super().world_path(ctx)
         return self.lower_pour(ctx, pos, quats)
+
+    def coach_path(self, ctx, pos, quats):
+        """A coached turn is the pour itself: from the demonstrated start the scoop turns by the coached angles in
+        step with the demonstrated tilt (the full turn at its peak), holds, and turns back; a coached move shifts
+        the whole pour."""
+        offsets = self.spec.coach_offsets()
+        turns = {a: v for a, v in offsets.items() if a in COACH_ROTATIONS and v}
+        if any(a in COACH_TRANSLATIONS for a in offsets):
+            _, rot = ctx.world.frame(self.reference)
+            pos = pos + sum((offsets.get(a, 0.0) * rot[:, i] for i, a in enumerate(COACH_TRANSLATIONS)), np.zeros(3))
+        if not turns:
+            return pos, quats
+        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
+        peak = float(tilt.max())
+        weight = tilt / peak if peak > 0 else np.ones(len(quats))
+        start = quats[0]
+        return pos, np.stack([quat_mul(start, coach_rotation(turns, float(w))) for w in weight])
 
     def lower_pour(self, ctx, pos, quats):
         """Lower the pour, in proportion to the tilt, until the scoop's lowest point at the peak is

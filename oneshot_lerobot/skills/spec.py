@@ -9,8 +9,12 @@ the **tunable parameters** that self-evaluation and coaching change and nothing 
   spread evenly over the drag, linearly interpolated in between; the paper's "bounded orientation changes" at
   "discrete points along the trajectory" (section IV-A). Default: K = SCOOP_WAYPOINTS zeros.
 - `unscoop.pour_pitch_offset`: extra pitch (rad, nose down positive) at the pour's peak tilt, blended in with the
-  tilt so the pour starts and ends where it was demonstrated; the coach's "(pitch, down)" input (section IV-B).
-  Default: 0.
+  tilt so the pour starts and ends where it was demonstrated. Default: 0.
+- `coach_<axis>` on every skill, axis one of COACH_AXES: the coach's offset along that degree of motion (section
+  III-E), m along the reference object's x, y, z or rad about the tool's own x (roll), y (pitch, nose down positive),
+  z (yaw). Stored only where a coach set it. A skill applies it to its whole path; the unscoop pours with it instead:
+  from the demonstrated start it turns by the offset about that axis, in step with the demonstrated tilt, holds, and
+  turns back (`coach_pitch` = 0.6: tilt 0.6 rad nose down and back).
 
 With default (zero) tunables a skill runs exactly as demonstrated. The JSON form is the `skills` entries of
 `skill_sequence.json` (format SKILL_SEQUENCE_FORMAT); `tunables` is an optional key, so files written before it
@@ -37,6 +41,12 @@ RELATIVE_FRAME = "reference object (container inner-floor centre, z up)"
 SCOOP_WAYPOINTS = 5  # K: points along the drag where self-evaluation may turn the scoop
 SCOOP_OFFSET_LIMIT = 0.35  # rad (20 deg): the bounded orientation change around the path at a waypoint
 POUR_PITCH_LIMIT = 0.5  # rad (29 deg) more or less nose-down than demonstrated at the pour's peak
+COACH_TRANSLATIONS = ("x", "y", "z")  # m along the reference object's axes (z up)
+COACH_ROTATIONS = ("roll", "pitch", "yaw")  # rad about the tool's own x (towards the lip), y, z (out of the bowl)
+COACH_AXES = COACH_TRANSLATIONS + COACH_ROTATIONS  # the coach's degrees of motion (paper section III-E)
+COACH_TRANSLATION_LIMIT = 0.04  # m a coach may move a skill's path
+COACH_ROTATION_LIMIT = 1.6  # rad a coach may turn it (a pour's whole tilt)
+COACH_PREFIX = "coach_"  # tunable coach_<axis>: a coached offset along one axis, stored only where set
 
 
 class SkillSpecError(OneShotError, ValueError):
@@ -93,9 +103,26 @@ TUNABLE_PARAMETERS: dict[str, tuple[TunableParameter, ...]] = {
 }
 
 
+COACH_PARAMETERS: tuple[TunableParameter, ...] = tuple(
+    TunableParameter(f"{COACH_PREFIX}{axis}", "m", -COACH_TRANSLATION_LIMIT, COACH_TRANSLATION_LIMIT,
+                     f"coached offset along the reference object's {axis} axis") for axis in COACH_TRANSLATIONS
+) + tuple(
+    TunableParameter(f"{COACH_PREFIX}{axis}", "rad", -COACH_ROTATION_LIMIT, COACH_ROTATION_LIMIT,
+                     f"coached turn about the tool's own {'xyz'[i]} axis ({axis})")
+    for i, axis in enumerate(COACH_ROTATIONS))
+
+
+def coach_parameter(axis: str) -> str:
+    """The tunable that holds a coached offset along `axis` (one of COACH_AXES)."""
+    if axis not in COACH_AXES:
+        raise SkillSpecError(f"axis {axis!r}: choose one of {', '.join(COACH_AXES)}")
+    return f"{COACH_PREFIX}{axis}"
+
+
 def tunable_parameters(skill: str) -> dict[str, TunableParameter]:
-    """The tunable parameters of a skill class, by name (empty for a skill nothing tunes)."""
-    return {p.name: p for p in TUNABLE_PARAMETERS.get(skill, ())}
+    """The tunable parameters of a skill class, by name: its own (filled with defaults in every spec) and the coach's
+    offsets (every skill; stored only where set)."""
+    return {p.name: p for p in TUNABLE_PARAMETERS.get(skill, ()) + COACH_PARAMETERS}
 
 
 @dataclass(frozen=True)
@@ -154,7 +181,7 @@ class SkillSpec:
         if unknown:
             tunable = ", ".join(known) or "none"
             raise SkillSpecError(f"skill {self.skill!r} has no tunable parameter {unknown[0]!r} (tunable: {tunable})")
-        values = {name: p.default() for name, p in known.items()}
+        values = {name: p.default() for name, p in known.items() if not name.startswith(COACH_PREFIX)}
         values.update({name: known[name].validate(v, self.skill) for name, v in self.tunables.items()})
         object.__setattr__(self, "tunables", values)
 
@@ -186,6 +213,10 @@ class SkillSpec:
         """A copy with one tunable parameter set (validated against its bounds)."""
         self.tunable(name)
         return dataclasses.replace(self, tunables={**self.tunables, name: value})
+
+    def coach_offsets(self) -> dict[str, float]:
+        """The coached offsets by axis (only those set)."""
+        return {k[len(COACH_PREFIX):]: float(v) for k, v in self.tunables.items() if k.startswith(COACH_PREFIX)}
 
     @property
     def tuned(self) -> bool:

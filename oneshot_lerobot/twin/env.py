@@ -74,7 +74,8 @@ MAX_FORCE = 60.0  # N, |F_d| per axis
 MAX_TORQUE = 5.0  # N m
 OBS_TYPES = ("state", "pixels_agent_pos")
 DEFAULT_MAX_EPISODE_STEPS = 600  # 20 s at 30 Hz
-SETTLED_TIME = 0.5  # s: a delivery counts as settled when the tool rests upright and no ball flies for this long
+SETTLED_TIME = 1.0  # s: a delivery counts as settled when the tool rests upright and no ball flies for this long
+# (longer than any still hold of a skill: the unscoop weighs for 0.5 s and waits 0.6 s for a stalled pour)
 REST_SPEED = 0.01  # m/s of the TCP below which the tool is at rest
 REST_ANGULAR_SPEED = 0.05  # rad/s
 UPRIGHT_MAX_TILT = 0.6  # rad between the scoop's z axis (out of the bowl) and the world's z: upright below this

@@ -86,7 +86,7 @@ def test_tunables_are_checked_by_name_and_bounds():
         scoop.with_tunable("orientation_offsets", [0.0, 1.0])
     with pytest.raises(SkillSpecError, match="expected one number"):
         SkillSpec.from_json({**_entry("unscoop"), "tunables": {"pour_pitch_offset": [0.1]}})
-    with pytest.raises(SkillSpecError, match="'approach' has no tunable parameter 'orientation_offsets'.*none"):
+    with pytest.raises(SkillSpecError, match="'approach' has no tunable parameter 'orientation_offsets'.*coach_x"):
         SkillSpec.from_json({**_entry("approach"), "tunables": {"orientation_offsets": [0.0]}})
     with pytest.raises(SkillSpecError, match="skills\\[1\\].*columns"):
         bad = _old_sequence()
@@ -206,3 +206,34 @@ def test_unscoop_pours_from_just_above_the_rim_and_leaves_and_returns_as_demonst
     ctx.gains.POUR_LIP_CLEARANCE = -1.0
     again_pos, _ = Unscoop(spec, FPS).world_path(ctx)
     assert np.array_equal(again_pos, demo_pos)  # < 0: as demonstrated
+
+
+def test_coach_offsets_move_and_turn_a_skill_and_are_stored_only_where_set():
+    from oneshot_lerobot.skills.library import Scoop
+
+    ctx = _context()
+    spec = SkillSpec.from_json(_entry("scoop"))
+    assert spec.coach_offsets() == {} and "coach_z" not in spec.to_json()["tunables"]
+    base_pos, base_quat = Scoop(spec, FPS).world_path(ctx)
+    coached = spec.with_tunable("coach_z", -0.01).with_tunable("coach_pitch", 0.2)
+    assert coached.coach_offsets() == {"z": -0.01, "pitch": 0.2} and coached.tuned
+    assert SkillSpec.from_json(coached.to_json()) == coached
+    pos, quat = Scoop(coached, FPS).world_path(ctx)
+    assert pos - base_pos == pytest.approx(np.tile([0.0, 0.0, -0.01], (len(pos), 1)), abs=1e-12)  # deeper, all along
+    for q, q0 in zip(quat, base_quat):
+        assert _pitch_between(q, q0) == pytest.approx([0.0, 0.2, 0.0], abs=1e-9)
+    with pytest.raises(SkillSpecError, match="outside its bounds"):
+        spec.with_tunable("coach_z", 0.5)
+
+
+def test_a_coached_pitch_is_the_pour_tilt_from_the_demonstrated_start():
+    from oneshot_lerobot.skills.library import Unscoop
+
+    ctx = _context()
+    spec = SkillSpec.from_json(_entry("unscoop"))  # the person tilted 0.6 rad at the peak
+    _, demo = Unscoop(spec, FPS).world_path(ctx)
+    peak = int(np.argmax([rotation_angle(q, demo[0]) for q in demo]))
+    _, coached = Unscoop(spec.with_tunable("coach_pitch", 0.25), FPS).world_path(ctx)
+    assert _pitch_between(coached[peak], demo[0]) == pytest.approx([0.0, 0.25, 0.0], abs=1e-9)  # tilts to 0.25 rad
+    assert rotation_angle(coached[0], demo[0]) == pytest.approx(0.0, abs=1e-9)  # from the demonstrated start
+    assert rotation_angle(coached[-1], demo[0]) < 0.01  # and back

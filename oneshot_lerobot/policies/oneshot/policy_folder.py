@@ -65,6 +65,9 @@ RFT_CALIBRATION_FILE = "rft_calibration.json"  # the robot's own RFT fit for thi
 TRACKING_DIR = "tracking"
 QTABLES_DIR = "qtables"
 SELFEVAL_DIR = "selfeval"  # a self-evaluated policy's trial dataset (selfeval/rollouts) and plots
+COACH_DIR = "coach"  # a coached policy's trial dataset (coach/rollouts) and plots
+COACH_REPORT_FILE = "coach_report.json"  # what the last coaching did (oneshot coach)
+COACH_ANSWERS_FILE = "coach_answers.json"  # every coached goal's answer (goal-conditioned: eval --goal-g interpolates)
 CONFIG_FILE = "config.json"  # huggingface_hub.constants.CONFIG_NAME
 WEIGHTS_FILE = "model.safetensors"  # huggingface_hub.constants.SAFETENSORS_SINGLE_FILE
 PREPROCESSOR_NAME = "policy_preprocessor"  # lerobot.utils.constants.POLICY_PREPROCESSOR_DEFAULT_NAME
@@ -72,8 +75,8 @@ POSTPROCESSOR_NAME = "policy_postprocessor"  # lerobot.utils.constants.POLICY_PO
 
 RUNTIME_FILES = (SKILL_SEQUENCE_FILE, OBJECTS_FILE, CAMERA_FILE, TRACKED_POSES_FILE)  # required: the runtime reads them
 OPTIONAL_FILES = (CLASSIFIER_FILE, CLASSIFIER_TEXT_FILE, LEARN_REPORT_FILE, TIMELINE_FILE, DEMO_GOAL_FILE,
-                  SELFEVAL_REPORT_FILE, RFT_CALIBRATION_FILE)
-SKILL_FOLDERS = (TRACKING_DIR, QTABLES_DIR, SELFEVAL_DIR)
+                  SELFEVAL_REPORT_FILE, RFT_CALIBRATION_FILE, COACH_REPORT_FILE, COACH_ANSWERS_FILE)
+SKILL_FOLDERS = (TRACKING_DIR, QTABLES_DIR, SELFEVAL_DIR, COACH_DIR)
 LEROBOT_FILES = (CONFIG_FILE, WEIGHTS_FILE)
 PROCESSOR_PREFIXES = (PREPROCESSOR_NAME, POSTPROCESSOR_NAME)
 
@@ -668,7 +671,8 @@ def load_qtables(folder: Path, sequence: SkillSequence | None = None) -> list[QT
 
 __all__ = [
     # names and versions
-    "CAMERA_FILE", "CLASSIFIER_FILE", "CLASSIFIER_TEXT_FILE", "CONFIG_FILE", "FORMAT_VERSION", "LEARN_REPORT_FILE",
+    "CAMERA_FILE", "CLASSIFIER_FILE", "CLASSIFIER_TEXT_FILE", "COACH_ANSWERS_FILE", "COACH_DIR", "COACH_REPORT_FILE",
+    "CONFIG_FILE", "FORMAT_VERSION", "LEARN_REPORT_FILE",
     "LEROBOT_FILES", "OBJECTS_FILE", "OPTIONAL_FILES", "POSTPROCESSOR_NAME", "PREPROCESSOR_NAME",
     "PROCESSOR_PREFIXES", "QTABLES_DIR", "QTABLE_FORMAT", "RELEARN", "RUNTIME_FILES", "SKILL_FOLDERS",
     "SKILL_SEQUENCE_FILE", "SKILL_SEQUENCE_FORMAT", "DEMO_GOAL_FILE", "RFT_CALIBRATION_FILE", "SELFEVAL_DIR",

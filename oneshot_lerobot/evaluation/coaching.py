@@ -1,0 +1,411 @@
+"""`oneshot coach`: a person's goal quantity and coaching input, and a bandit that tunes one skill until the robot
+delivers it (paper section III-E, IV-B).
+
+A coaching of policy P into P2:
+1. the input: a goal G (g), a skill of the sequence, an axis of {x, y, z, roll, pitch, yaw} and a direction
+   (`learning.bandit.coach_arms`: the arms are offsets from the demonstrated pose along it);
+2. trials on the twin through the one runner (`trials.TrialJob`). Branched (the default): one full run captures the
+   twin at the start of the coached skill, and every trial re-runs from that state with the arm's offset
+   (`coach_<axis>` tunable) to the end of the sequence; `full_trials=True`: every trial a full episode on its own bed,
+   as a real robot would;
+3. the reward comes from what the wrist F/T weighed: the payload held still before the pour minus after it (the
+   unscoop's two still reads); the twin's masses only score (`truth_delivered_kg`);
+4. P2: P's files with the greedy arm set, `qtables/coach_<skill>_<axis>.{npz,json}` (the bandit's values per arm),
+   `coach/rollouts` (a LeRobot v3.0 dataset, one episode per trial, the records in `meta/coach.json`), the plots
+   (`coach/rewards.png`: expected reward per arm over trials; `coach/delivered.png`: grams per trial and the goal
+   band), `coach_report.json`, and `coach_answers.json` (this goal's answer added to any the input policy had:
+   `oneshot eval --goal-g` interpolates between them).
+
+`rebuild_offline(rollouts)` gets the same values from the stored records alone.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from .._util import json_default
+from ..learning.bandit import (
+    BANDIT_FORMAT,
+    BanditSettings,
+    CoachBandit,
+    CoachingError,
+    CoachTrial,
+    coach_arms,
+    converged_trial,
+    direction_sign,
+    replay,
+)
+from ..outputs import atomic_output, refuse_existing
+from ..parallel import RunnerConfig
+from ..policies.oneshot import policy_folder as pf
+from .suite import EvalSuite, load_suite
+
+DEFAULT_COACH_TRIALS = 12
+COACH_META_FILE = "meta/coach.json"
+ROLLOUTS_DIR = f"{pf.COACH_DIR}/rollouts"
+PLOTS = {"rewards": "rewards.png", "delivered": "delivered.png"}
+COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and self-evaluation (500 000 + ...)
+PACKING_FRACTION = 0.6  # of steel balls poured into a box: what a container holds at most
+STEEL_DENSITY = 7850.0  # kg/m^3
+
+
+@dataclass(frozen=True)
+class CoachInput:
+    """What the person said: the goal and the coaching input."""
+
+    goal_kg: float
+    skill: str = "unscoop"
+    axis: str = "pitch"
+    direction: str = "down"
+
+    def to_json(self) -> dict:
+        return {"goal_g": round(1000 * self.goal_kg, 3), "skill": self.skill, "axis": self.axis,
+                "direction": self.direction}
+
+
+@dataclass
+class CoachResult:
+    out: Path
+    report: dict[str, Any]
+
+    def lines(self) -> list[str]:
+        r = self.report
+        c = r["input"]
+        best = r["greedy_arm"]
+        return [
+            f"coaching: goal {c['goal_g']:g} g, {c['skill']} on {c['axis']} {c['direction']}, {r['method']}, "
+            f"{r['trials']} {'full' if r['full_trials'] else 'branched'} trials",
+            f"answer: {c['axis']} offset {r['arms'][best]:+.3f} {r['unit']} (arm {best}); its trials delivered "
+            f"{r['greedy_delivered_g']} g by the F/T",
+            f"converged (3 greedy trials within +-{r['tolerance_g']:g} g of the goal, ground truth) after "
+            f"{r['converged_trial']} trials; wall {r['wall_s']:.0f} s",
+            f"policy folder: {self.out} (table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
+            f"trial dataset: {self.out / ROLLOUTS_DIR}",
+            f"plots: {self.out / pf.COACH_DIR / PLOTS['rewards']}, {self.out / pf.COACH_DIR / PLOTS['delivered']}",
+        ]
+
+
+def coached_skill_index(sequence, skill: str) -> int:
+    for i, spec in enumerate(sequence.skills):
+        if spec.skill == skill and spec.has_demonstration:
+            return i
+    raise CoachingError(f"--skill {skill!r}: the policy's skill sequence ({' -> '.join(sequence.names)}) has no "
+                        f"such demonstrated skill")
+
+
+def container_capacity_kg(folder: Path, container: str = "target") -> float:
+    """What the goal container holds at most (its inner volume packed with steel balls)."""
+    from ..perception.objects import load_objects
+
+    db = load_objects(folder / pf.OBJECTS_FILE)
+    if container not in db:
+        return float("inf")
+    d = db[container].dimensions
+    try:
+        volume = float(d["inner_length"]) * float(d["inner_width"]) * float(d["inner_height"])
+    except KeyError:
+        return float("inf")
+    return volume * PACKING_FRACTION * STEEL_DENSITY
+
+
+def check_goal(policy: str | Path, goal_kg: float) -> None:
+    """CoachingError (one line) for a goal at or below 0 g or beyond what the target container holds."""
+    if not goal_kg > 0:
+        raise CoachingError(f"--goal-g {1000 * goal_kg:g}: the goal must be more than 0 g")
+    capacity = container_capacity_kg(pf.resolve_policy_folder(policy))
+    if goal_kg > capacity:
+        raise CoachingError(f"--goal-g {1000 * goal_kg:g}: the target container holds at most about "
+                            f"{1000 * capacity:.0f} g")
+
+
+def check_input(folder: Path, sequence, request: CoachInput, trials: int) -> int:
+    """The coached skill's index; CoachingError (one line) for a request that cannot run."""
+    check_goal(folder, request.goal_kg)
+    if trials < 1:
+        raise CoachingError(f"--trials {trials}: coaching needs at least 1 trial")
+    direction_sign(request.axis, request.direction)
+    return coached_skill_index(sequence, request.skill)
+
+
+def coach_seed(seed: int) -> int:
+    return COACH_SEED_BASE + 10_000 * seed
+
+
+def _delivered(result) -> float:
+    """What the F/T says left the scoop over the target (kg; 0 where the pour did not weigh)."""
+    value = result.ft_estimate.get("delivered_kg")
+    return float(value) if value is not None else 0.0
+
+
+def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: int = DEFAULT_COACH_TRIALS,
+          method: str = "epsilon", seed: int = 0, full_trials: bool = False, suite: EvalSuite | None = None,
+          runner: RunnerConfig | None = None, settings: BanditSettings | None = None, overwrite: bool = False,
+          progress: bool = True, between_trials=None) -> CoachResult:
+    """Coach `policy` into `out` (see the module doc). `between_trials(bandit, row)` is called after each trial and
+    may return a new CoachInput (same goal) to change the axis or direction, as a person at the robot may."""
+    from .evaluator import nominal_twin
+    from .runner import _worker_init
+    from .trials import TrialJob, describe_trial, run_trial
+
+    t0 = time.perf_counter()
+    folder = pf.resolve_policy_folder(policy)
+    out = Path(out)
+    if out.resolve() == folder.resolve():
+        raise CoachingError(f"--out {out} is the policy folder itself: write the coached policy to a new folder")
+    refuse_existing(out, overwrite=overwrite, what="policy folder")
+    sequence = pf.read_skill_sequence(folder)
+    index = check_input(folder, sequence, request, trials)
+    settings = settings or BanditSettings()
+    arms = coach_arms(request.axis, request.direction)
+    bandit = CoachBandit(arms, request.goal_kg, method, settings, seed)
+    suite = suite or load_suite()
+    twin = nominal_twin(folder)
+    runner = runner or RunnerConfig()
+    episode = coach_seed(seed)
+    parameter = f"coach_{request.axis}"
+
+    def job(t: int, arm_value: float, branch: bytes | None = None, capture: bool = False) -> TrialJob:
+        s = episode + t if full_trials else episode
+        return TrialJob(str(folder), twin, seed=s, n_balls=suite.ball_count_for(s),
+                        container_shift_m=suite.container_shift_m, max_steps=suite.max_episode_steps, trace=True,
+                        start_skill=index if branch is not None else None, branch=branch,
+                        capture_at=index if capture else None, stop_skill=len(sequence) - 1,
+                        tunables={sequence.skills[index].skill: {parameter: arm_value}} if arm_value else {})
+
+    from tqdm import tqdm
+
+    rows: list[dict[str, Any]] = []
+    traces: list[list[dict]] = []
+    greedy_history: list[int] = []
+    value_history: list[list[float]] = []
+    truths: list[float] = []
+    branch = None
+    bar = tqdm(total=trials, desc="coach", unit="trial", disable=not progress, dynamic_ncols=True)
+    try:
+        for t in range(trials):
+            arm = bandit.choose(t)
+            value = bandit.arms[arm]
+            if full_trials:
+                result = run_trial(job(t, value))
+            elif branch is None:  # the first trial runs from the start and saves the twin before the coached skill
+                result = run_trial(job(t, value, capture=True))
+                branch = result.captured
+                if branch is None:
+                    raise CoachingError(f"the trial never reached the {request.skill} (skill {index}): nothing to "
+                                        "branch from; its skills: " + ", ".join(
+                                            f"{s['skill']} {s['outcome']}" for s in result.skills))
+            else:
+                result = _run_job(run_trial, job(t, value, branch=branch), runner, describe_trial, _worker_init)
+            delivered = _delivered(result)
+            truth = float(result.masses.get("target", 0.0))
+            record = CoachTrial(t, arm, delivered)
+            reward = bandit.update(record)
+            greedy_history.append(bandit.greedy())
+            value_history.append(bandit.values.tolist())
+            truths.append(truth)
+            row = {**record.to_json(), "arm_value": value, "reward": reward, "epsilon": settings.epsilon(t),
+                   "reached": abs(delivered - request.goal_kg) <= settings.tolerance_kg,
+                   "truth_delivered_kg": truth, "truth_spilled_kg": float(result.masses.get("spilled", 0.0)),
+                   "seed": result.seed, "n_balls": result.n_balls, "branched": result.branched,
+                   "greedy_after": greedy_history[-1], "steps": result.steps, "wall_s": round(result.wall_s, 2)}
+            rows.append(row)
+            traces.append(result.trace or [])
+            bar.set_postfix_str(f"arm {value:+.2f} delivered {1000 * delivered:.1f} g (goal "
+                                f"{1000 * request.goal_kg:g} g) reward {reward:+.2f} eps {settings.epsilon(t):.2f}")
+            bar.update(1)
+            if between_trials is not None:
+                changed = between_trials(bandit, row)
+                if changed is not None and (changed.axis, changed.direction) != (request.axis, request.direction):
+                    raise CoachingError("changing the coaching input between trials starts a new bandit: run "
+                                        "`oneshot coach` again with the new input")
+    finally:
+        bar.close()
+
+    greedy = bandit.greedy()
+    tuned_value = bandit.arms[greedy]
+    spec = sequence.skills[index].with_tunable(parameter, tuned_value)
+    tuned = sequence.replace_skill(index, spec)
+    name = f"coach_{request.skill}_{request.axis}"
+    report = {
+        "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder), "out": str(out),
+        "input": request.to_json(), "method": method, "trials": trials, "full_trials": full_trials, "seed": seed,
+        "skill_index": index, "parameter": parameter, "unit": spec.tunable(parameter).unit, "arms": list(arms),
+        "settings": settings.to_json(), "tolerance_g": 1000 * settings.tolerance_kg,
+        "greedy_arm": greedy, "greedy_value": tuned_value,
+        "greedy_delivered_g": [round(1000 * r["delivered_kg"], 1) for r in rows if r["arm"] == greedy],
+        "converged_trial": converged_trial(bandit.records, truths, request.goal_kg, greedy_history,
+                                           settings.tolerance_kg),
+        "values": bandit.values.tolist(), "counts": bandit.counts.tolist(), "value_history": value_history,
+        "greedy_history": greedy_history, "suite": suite.to_dict(), "runner": runner.describe(), "qtable": name,
+        "per_trial": rows,
+    }
+    answers = [a for a in _read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
+                                                        and abs(a["goal_kg"] - request.goal_kg) < 1e-9)]
+    answers.append({"goal_kg": request.goal_kg, "skill": request.skill, "skill_index": index, "parameter": parameter,
+                    "value": tuned_value, "method": method, "trials": trials})
+    with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
+        staging.mkdir()
+        pf.copy_policy_files(folder, staging)
+        shutil.rmtree(staging / pf.COACH_DIR, ignore_errors=True)
+        pf.write_skill_sequence(staging, tuned)
+        _artefact(bandit, index, name, parameter, spec, request, method, seed, trials,
+                  (out / ROLLOUTS_DIR).resolve()).save(staging, overwrite=True)
+        meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
+                "input": request.to_json(), "goal_kg": request.goal_kg, "method": method, "seed": seed,
+                "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
+                "trials": rows}
+        from .selfeval import write_rollouts
+
+        write_rollouts(staging / ROLLOUTS_DIR, traces, rows, meta, sequence.names, meta_file=COACH_META_FILE,
+                       repo_id="local/oneshot_coach",
+                       task=f"coaching: deliver {1000 * request.goal_kg:g} g ({request.skill}, {request.axis} "
+                            f"{request.direction})",
+                       description="Coaching trials of a one-shot policy on the MuJoCo twin (`oneshot coach`)",
+                       tags=("coaching", "mujoco-twin"),
+                       provenance=[f"policy: `{folder}`, goal {1000 * request.goal_kg:g} g, {request.skill} on "
+                                   f"{request.axis} {request.direction}, {method}",
+                                   f"bandit records in `{COACH_META_FILE}`"])
+        report["wall_s"] = round(time.perf_counter() - t0, 1)
+        plot_rewards(staging / pf.COACH_DIR / PLOTS["rewards"], value_history, arms, report["unit"])
+        plot_delivered(staging / pf.COACH_DIR / PLOTS["delivered"], rows, request.goal_kg, settings.tolerance_kg)
+        (staging / pf.COACH_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
+        (staging / pf.COACH_ANSWERS_FILE).write_text(json.dumps({"format": BANDIT_FORMAT, "answers": answers},
+                                                                indent=1))
+        from ..learn import _write_lerobot_files
+
+        _write_lerobot_files(staging)
+    return CoachResult(out, report)
+
+
+def _run_job(fn, job, runner: RunnerConfig, describe, init):
+    from ..parallel import run_jobs
+
+    return run_jobs(fn, [job], runner, describe=describe, init=init)[0]
+
+
+def _read_answers(folder: Path) -> list[dict]:
+    path = folder / pf.COACH_ANSWERS_FILE
+    if not path.is_file():
+        return []
+    try:
+        return list(json.loads(path.read_text())["answers"])
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise CoachingError(f"{path}: not a coaching answers file ({exc})") from None
+
+
+def read_answers(folder: str | Path) -> list[dict]:
+    """Every coached goal's answer in a policy folder ([] for an uncoached one)."""
+    return _read_answers(Path(folder))
+
+
+def apply_goal(folder: str | Path, goal_kg: float) -> dict[str, dict[str, float]]:
+    """The tunables (skill name -> {parameter: value}) that make the coached policy in `folder` deliver `goal_kg`:
+    every coached parameter interpolated between its coached goals."""
+    from ..learning.bandit import goal_value
+
+    answers = read_answers(folder)
+    if not answers:
+        raise CoachingError(f"--goal-g: {folder} has no coached goals ({pf.COACH_ANSWERS_FILE}); coach it first with "
+                            "`oneshot coach`")
+    by: dict[tuple[str, str], list[dict]] = {}
+    for a in answers:
+        by.setdefault((a["skill"], a["parameter"]), []).append(a)
+    return _group({skill: (param, goal_value(rows, goal_kg)) for (skill, param), rows in by.items()})
+
+
+def _group(items: dict[str, tuple[str, float]]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for skill, (param, value) in items.items():
+        out.setdefault(skill, {})[param] = value
+    return out
+
+
+def _artefact(bandit: CoachBandit, index: int, name: str, parameter: str, spec, request: CoachInput, method: str,
+              seed: int, trials: int, rollouts: Path):
+    tunable = spec.tunable(parameter)
+    lower, upper = min(bandit.arms), max(bandit.arms)
+    actions = (pf.QTableVariable(f"{request.axis}_offset", tunable.unit, lower, upper, values=bandit.arms),)
+    hyper = {"format": BANDIT_FORMAT, "method": method, "settings": bandit.settings.to_json(),
+             "input": request.to_json(), "goal_kg": request.goal_kg, "counts": bandit.counts.tolist(),
+             "epsilon_schedule": [bandit.settings.epsilon(t) for t in range(trials)],
+             "answer": "arms[argmax values] (model: the arm predicted nearest the goal)"}
+    return pf.QTableArtefact(skill=spec.skill, skill_index=index, parameter=parameter, states=(), actions=actions,
+                             table=bandit.values, hyper_parameters=hyper, seed=seed, episodes=trials,
+                             rollout_dataset=pf.RolloutSource(None, str(rollouts), tuple(range(trials))), name=name)
+
+
+# ---------------------------------------------------------------------------------------------- offline
+def rebuild_offline(rollouts: str | Path) -> CoachBandit:
+    """The bandit rebuilt from a coaching trial dataset's records alone (no simulator)."""
+    from ..dataset_io.reading import DatasetError, open_metadata
+
+    rollouts = Path(rollouts)
+    try:
+        open_metadata(rollouts)
+    except DatasetError as exc:
+        raise CoachingError(f"--rollouts {rollouts}: {exc}") from None
+    path = rollouts / COACH_META_FILE
+    if not path.is_file():
+        raise CoachingError(f"--rollouts {rollouts}: a LeRobot dataset but not a coaching trial dataset (no "
+                            f"{COACH_META_FILE})")
+    meta = json.loads(path.read_text())
+    if meta.get("format") != BANDIT_FORMAT:
+        raise CoachingError(f"--rollouts {rollouts}: {COACH_META_FILE} has format {meta.get('format')!r}, not "
+                            f"{BANDIT_FORMAT!r}")
+    settings = BanditSettings(**meta["settings"])
+    records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"])) for r in meta["trials"]]
+    return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records)
+
+
+# ---------------------------------------------------------------------------------------------- plots
+def plot_rewards(path: Path, value_history: list[list[float]], arms, unit: str) -> Path:
+    """The paper's figure: the expected reward of every arm over the trials."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = np.array(value_history)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for k, arm in enumerate(arms):
+        ax.plot(np.arange(1, len(values) + 1), values[:, k], label=f"{arm:+.2f} {unit}")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("expected reward")
+    ax.set_title("expected reward per arm")
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_delivered(path: Path, rows: list[dict], goal_kg: float, tolerance_kg: float) -> Path:
+    """Delivered grams per trial (the F/T's, and the twin's truth) and the goal band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(1, len(rows) + 1)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.axhspan(1000 * (goal_kg - tolerance_kg), 1000 * (goal_kg + tolerance_kg), color="tab:green", alpha=0.2,
+               label="goal band")
+    ax.plot(t, [1000 * r["delivered_kg"] for r in rows], "o-", label="delivered (F/T)")
+    ax.plot(t, [1000 * r["truth_delivered_kg"] for r in rows], "x", label="delivered (twin truth)")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("g")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

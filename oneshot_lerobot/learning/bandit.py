@@ -1,0 +1,256 @@
+"""The coaching bandit (paper section III-E): discrete arms along the coach's axis, a reward from the quantity the
+wrist F/T says was delivered, and two ways of choosing the next arm.
+
+- Arms: offsets of the coached skill along the coached axis, in the coached direction, from the demonstrated pose
+  (`coach_arms`): for a turn ROTATION_ARMS (rad), for a move TRANSLATION_ARMS (m), each times the direction's sign.
+- Reward of a trial that delivered d for a goal G (kg): R = c1 inside the tolerance |d - G| <= tol, else
+  -c2 min(|d - G| / G, 1): the paper's c1/c2 form (c2 > c1 > 0), shaped outside the band so that a near miss beats
+  a far one.
+- `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
+  (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
+- `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more). An isotonic fit of delivered
+  grams against the arm (scikit-learn; rising or falling as a line through the data says) predicts every arm; the next arm is the one
+  predicted nearest the goal, stepping beyond the tried range while every trial fell short (or overshot), and a
+  random neighbour with the decaying epsilon. Its expected reward per arm is the reward of that prediction.
+
+Both are pure functions of the trial records (`replay`), so the values are rebuilt offline from a rollouts dataset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..errors import OneShotError
+
+METHODS = ("epsilon", "model")
+ROTATION_ARMS = tuple(round(0.2 + 0.1 * k, 3) for k in range(13))  # rad: 0.2 .. 1.4 (a pour's whole tilt is ~1.35)
+TRANSLATION_ARMS = tuple(round(0.005 * k, 3) for k in range(1, 7))  # m: 5 .. 30 mm
+DIRECTIONS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0, "up": 1.0, "down": -1.0,
+              "forward": 1.0, "back": -1.0, "left": 1.0, "right": -1.0}
+# pitch is nose-down positive: the coach's "pitch down" tilts the lip down
+AXIS_DIRECTIONS = {"x": ("forward", "back"), "y": ("left", "right"), "z": ("up", "down"),
+                   "roll": ("left", "right"), "pitch": ("down", "up"), "yaw": ("left", "right")}
+BANDIT_FORMAT = "oneshot-lerobot coaching v1"
+
+
+class CoachingError(OneShotError, ValueError):
+    """A coaching request that cannot run as asked (one line)."""
+
+
+def direction_sign(axis: str, direction: str) -> float:
+    """+1 or -1: the sign of the coached offsets for `direction` along `axis` (its words, or +/-)."""
+    words = AXIS_DIRECTIONS.get(axis)
+    if words is None:
+        raise CoachingError(f"axis {axis!r}: choose one of {', '.join(AXIS_DIRECTIONS)}")
+    if direction in words:
+        return 1.0 if direction == words[0] else -1.0
+    if direction in ("+", "-", "positive", "negative"):
+        return DIRECTIONS[direction]
+    raise CoachingError(f"direction {direction!r} for {axis}: choose one of {', '.join(words)}, + or -")
+
+
+def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
+    """The arms (offsets, m or rad) along `axis` in `direction`."""
+    sign = direction_sign(axis, direction)
+    magnitudes = ROTATION_ARMS if axis in ("roll", "pitch", "yaw") else TRANSLATION_ARMS
+    return tuple(sign * m for m in magnitudes)
+
+
+@dataclass(frozen=True)
+class BanditSettings:
+    tolerance_kg: float = 0.005  # the goal band: +-5 g
+    c1: float = 1.0  # reward inside the band
+    c2: float = 2.0  # the largest penalty outside it (c2 > c1 > 0)
+    epsilon0: float = 0.3
+    epsilon_decay: float = 0.6  # per epoch
+    epsilon_min: float = 0.02
+    epoch_trials: int = 3  # trials per epoch
+
+    def epsilon(self, trial: int) -> float:
+        return max(self.epsilon_min, self.epsilon0 * self.epsilon_decay ** (trial // self.epoch_trials))
+
+    def reward(self, delivered_kg: float, goal_kg: float) -> float:
+        error = abs(delivered_kg - goal_kg)
+        if error <= self.tolerance_kg:
+            return self.c1
+        return -self.c2 * min(error / goal_kg, 1.0)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class CoachTrial:
+    """What one trial did, as the robot measured it: the arm, and the delivered quantity the F/T weighed."""
+
+    trial: int
+    arm: int
+    delivered_kg: float
+
+    def to_json(self) -> dict:
+        return {"trial": self.trial, "arm": self.arm, "delivered_kg": self.delivered_kg}
+
+
+class CoachBandit:
+    """The bandit over `arms` for `goal_kg` (see the module doc). `choose(t)`, then `update(record)`."""
+
+    def __init__(self, arms: tuple[float, ...], goal_kg: float, method: str = "epsilon",
+                 settings: BanditSettings | None = None, seed: int = 0) -> None:
+        if method not in METHODS:
+            raise CoachingError(f"--method {method!r}: choose one of {', '.join(METHODS)}")
+        if not goal_kg > 0:
+            raise CoachingError(f"goal {1000 * goal_kg:g} g: the goal must be more than 0 g")
+        self.arms = tuple(float(a) for a in arms)
+        self.goal_kg = float(goal_kg)
+        self.method = method
+        self.settings = settings or BanditSettings()
+        self.rng = np.random.default_rng(seed)
+        self.counts = np.zeros(len(self.arms), dtype=int)
+        self.sums = np.zeros(len(self.arms))
+        self.records: list[CoachTrial] = []
+
+    # ------------------------------------------------------------------ values
+    @property
+    def values(self) -> np.ndarray:
+        """Expected reward per arm: the running mean (epsilon), or the reward of the model's prediction (model)."""
+        if self.method == "model":
+            predicted = self.predicted_kg()
+            if predicted is None:
+                return np.zeros(len(self.arms))
+            return np.array([self.settings.reward(p, self.goal_kg) for p in predicted])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.counts > 0, self.sums / np.maximum(self.counts, 1), 0.0)
+
+    def predicted_kg(self) -> np.ndarray | None:
+        """The isotonic fit's delivered quantity at every arm (None before any trial)."""
+        if not self.records:
+            return None
+        x = np.array([self.arms[r.arm] for r in self.records])
+        y = np.array([r.delivered_kg for r in self.records])
+        if len(set(x.tolist())) < 2:
+            return np.full(len(self.arms), float(np.mean(y)))
+        from sklearn.isotonic import IsotonicRegression
+
+        fit = IsotonicRegression(increasing=self._order() > 0, out_of_bounds="clip").fit(x, y)
+        return fit.predict(np.array(self.arms))
+
+    def greedy(self) -> int:
+        values = self.values
+        best = np.flatnonzero(values == values.max())
+        if self.method == "model" and self.records:
+            # the arm predicted nearest the goal, among those within the tried range (beyond it the fit is flat)
+            predicted = self.predicted_kg()
+            tried = [r.arm for r in self.records]
+            inside = np.arange(min(tried), max(tried) + 1)
+            return int(inside[np.argmin(np.abs(predicted[inside] - self.goal_kg))])
+        if self.method == "epsilon":
+            tried = best[self.counts[best] > 0]
+            if len(tried) and values.max() > 0:
+                return int(tried[0])
+        return int(best[0])
+
+    # ------------------------------------------------------------------ choosing
+    def choose(self, trial: int) -> int:
+        eps = self.settings.epsilon(trial)
+        explore = self.rng.random() < eps
+        if self.method == "epsilon":
+            if explore:
+                return int(self.rng.integers(len(self.arms)))
+            untried = np.flatnonzero(self.counts == 0)
+            values = self.values
+            if values.max() <= 0 and len(untried):  # nothing has met the goal yet: try what has not been tried
+                return self._nearest_untried(untried)
+            return self.greedy()
+        return self._choose_model(explore)
+
+    def _nearest_untried(self, untried: np.ndarray) -> int:
+        """The untried arm next to the best tried one (the middle arm first): a sweep from where it is best."""
+        if not self.records:
+            return len(self.arms) // 2
+        best = int(np.argmax(np.where(self.counts > 0, self.values, -np.inf)))
+        return int(untried[np.argmin(np.abs(untried - best))])
+
+    def _choose_model(self, explore: bool) -> int:
+        if not self.records:
+            return len(self.arms) // 2
+        delivered = np.array([r.delivered_kg for r in self.records])
+        tried = sorted({r.arm for r in self.records})
+        if np.all(delivered < self.goal_kg - self.settings.tolerance_kg) or np.all(
+                delivered > self.goal_kg + self.settings.tolerance_kg):
+            # every trial fell short (or overshot): step beyond the tried range, towards the goal
+            short = bool(np.all(delivered < self.goal_kg))
+            order = self._order()
+            more = short == (order > 0)
+            edge = max(tried) if more else min(tried)
+            step = max(1, len(self.arms) // 6)
+            choice = int(np.clip(edge + (step if more else -step), 0, len(self.arms) - 1))
+        else:
+            choice = self.greedy()
+        if explore:
+            choice = int(np.clip(choice + self.rng.choice([-1, 1]), 0, len(self.arms) - 1))
+        return choice
+
+    def _order(self) -> float:
+        """+1 where a larger arm delivers more (the default: more tilt pours more), -1 where the data say less."""
+        x = np.array([self.arms[r.arm] for r in self.records])
+        y = np.array([r.delivered_kg for r in self.records])
+        if len(set(x.tolist())) < 2:
+            return 1.0 if self.arms[-1] > self.arms[0] else -1.0
+        slope = float(np.polyfit(x, y, 1)[0])
+        return 1.0 if slope >= 0 else -1.0
+
+    def update(self, record: CoachTrial) -> float:
+        reward = self.settings.reward(record.delivered_kg, self.goal_kg)
+        self.counts[record.arm] += 1
+        self.sums[record.arm] += reward
+        self.records.append(record)
+        return reward
+
+    def to_json(self) -> dict:
+        return {"format": BANDIT_FORMAT, "method": self.method, "arms": list(self.arms), "goal_kg": self.goal_kg,
+                "settings": self.settings.to_json(), "counts": self.counts.tolist(), "values": self.values.tolist(),
+                "greedy": self.greedy(), "records": [r.to_json() for r in self.records]}
+
+
+def replay(arms, goal_kg: float, method: str, settings: BanditSettings, seed: int,
+           records: list[CoachTrial]) -> CoachBandit:
+    """The bandit after `records`, rebuilt from them alone (the same values as the online run)."""
+    bandit = CoachBandit(tuple(arms), goal_kg, method, settings, seed)
+    for record in records:
+        bandit.update(record)
+    return bandit
+
+
+def converged_trial(records: list[CoachTrial], truth_kg: list[float], goal_kg: float, greedy_history: list[int],
+                    tolerance_kg: float = 0.005, run: int = 3) -> int | None:
+    """The trial count after which the greedy arm delivered within the tolerance of the goal (ground truth) on `run`
+    consecutive trials that played it (None: never)."""
+    streak = 0
+    for t, (record, truth) in enumerate(zip(records, truth_kg)):
+        greedy_now = greedy_history[t - 1] if t > 0 else None
+        if record.arm == greedy_now and abs(truth - goal_kg) <= tolerance_kg:
+            streak += 1
+            if streak >= run:
+                return t + 1
+        else:
+            streak = 0
+    return None
+
+
+def goal_value(answers: list[dict], goal_kg: float) -> float:
+    """The coached offset for `goal_kg` from coached goals' answers ({"goal_kg", "value"}), interpolated linearly
+    between the nearest two (the coached range; outside it, CoachingError)."""
+    if not answers:
+        raise CoachingError("the policy has no coached goals: run `oneshot coach` first")
+    pts = sorted((float(a["goal_kg"]), float(a["value"])) for a in answers)
+    goals = [g for g, _ in pts]
+    lo, hi = goals[0], goals[-1]
+    if not lo - 1e-9 <= goal_kg <= hi + 1e-9:
+        raise CoachingError(f"--goal-g {1000 * goal_kg:g}: outside the coached range {1000 * lo:g}-{1000 * hi:g} g "
+                            "(coach that goal too)")
+    if math.isclose(lo, hi):
+        return pts[0][1]
+    return float(np.interp(goal_kg, goals, [v for _, v in pts]))

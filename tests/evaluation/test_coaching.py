@@ -1,0 +1,139 @@
+"""`oneshot coach` on the policy learned from a twin demo, through the command line: the scripted coach's run writes
+the coached policy, its bandit table, a LeRobot dataset of its trials and an answers file; the offline rebuild gives
+the same values; branched and full trials give the same first trial; bad input is one line, exit 2, nothing written.
+The interactive dialogue is driven in a pseudo-terminal as a person would type it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO_ROOT
+from tests.evaluation.test_eval import HAVE_POLICY
+
+pytestmark = pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
+
+ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
+TRIALS = 3
+BALLS = 150  # enough for this small policy's scoop to bring some balls up (40 is not)
+
+
+def _run(*args, timeout=900, **kw):
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    return subprocess.run([*ONESHOT, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO_ROOT, env=env,
+                          **kw)
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory) -> Path:
+    from tests.policies import learned_policy_folder
+
+    return learned_policy_folder(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("coach_suite") / "coach.yaml"
+    path.write_text(f"name: coach-test\nepisodes: 1\nseed: 0\ncontainer_shift_m: 0.02\nball_count: [{BALLS}, {BALLS}]\n"
+                    "max_episode_steps: 600\ncamera_every: 3\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def coached(policy, suite, tmp_path_factory) -> Path:
+    script = tmp_path_factory.mktemp("coach_script") / "coach.yaml"
+    script.write_text(f"goal_g: 8\nskill: unscoop\naxis: pitch\ndirection: down\ntrials: {TRIALS}\nmethod: model\n")
+    out = tmp_path_factory.getbasetemp() / "coached"
+    proc = _run("coach", "--policy", str(policy), "--out", str(out), "--coach", str(script), "--suite", str(suite),
+                "--quiet")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "answer: pitch offset" in proc.stdout and str(out) in proc.stdout
+    return out
+
+
+def test_the_coached_policy_holds_the_answer_the_table_and_the_trials(coached):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    report = json.loads((coached / pf.COACH_REPORT_FILE).read_text())
+    assert report["trials"] == TRIALS and len(report["per_trial"]) == TRIALS and not report["full_trials"]
+    assert [r["branched"] for r in report["per_trial"]] == [False] + [True] * (TRIALS - 1)
+    sequence = pf.read_skill_sequence(coached)
+    unscoop = next(s for s in sequence.skills if s.skill == "unscoop")
+    assert unscoop.coach_offsets() == {"pitch": report["greedy_value"]}
+    (table,) = [t for t in pf.load_qtables(coached, sequence) if t.name == "coach_unscoop_pitch"]
+    assert np.array_equal(table.table, report["values"]) and table.actions[0].values == tuple(report["arms"])
+    for row in report["per_trial"]:  # the F/T's delivered quantity against the twin's: within a ball
+        assert abs(row["delivered_kg"] - row["truth_delivered_kg"]) < 0.0041
+    ds = LeRobotDataset("local/oneshot_coach", root=coached / "coach" / "rollouts")
+    assert ds.meta.total_episodes == TRIALS
+    answers = json.loads((coached / pf.COACH_ANSWERS_FILE).read_text())["answers"]
+    assert [a["goal_kg"] for a in answers] == [0.008] and answers[0]["value"] == report["greedy_value"]
+    assert (coached / "coach" / "rewards.png").stat().st_size > 0 and (coached / "coach" / "delivered.png").is_file()
+
+
+def test_the_offline_rebuild_gives_the_online_values(coached):
+    from oneshot_lerobot.evaluation.coaching import rebuild_offline
+
+    report = json.loads((coached / "coach_report.json").read_text())
+    bandit = rebuild_offline(coached / "coach" / "rollouts")
+    assert np.array_equal(bandit.values, np.array(report["values"])) and bandit.greedy() == report["greedy_arm"]
+    proc = _run("coach", "--offline", "--rollouts", str(coached / "coach" / "rollouts"))
+    assert proc.returncode == 0 and f"greedy arm {report['greedy_arm']}" in proc.stdout
+    not_coaching = _run("coach", "--offline", "--rollouts", str(coached / "qtables"))
+    assert not_coaching.returncode == 2 and len(not_coaching.stderr.strip().splitlines()) == 1
+
+
+def test_a_full_trial_is_the_branched_run_s_first_trial(policy, suite, coached, tmp_path):
+    out = tmp_path / "full"
+    proc = _run("coach", "--policy", str(policy), "--out", str(out), "--goal-g", "8", "--trials", "1", "--method",
+                "model", "--full-trials", "--suite", str(suite), "--quiet")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    full = json.loads((out / "coach_report.json").read_text())["per_trial"][0]
+    branched = json.loads((coached / "coach_report.json").read_text())["per_trial"][0]
+    for key in ("arm", "delivered_kg", "truth_delivered_kg", "seed", "steps"):
+        assert full[key] == branched[key], key
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--goal-g", "0"], "the goal must be more than 0 g"),
+    (["--goal-g", "100000"], "the target container holds at most"),
+    (["--goal-g", "10", "--skill", "juggle"], "--skill 'juggle'"),
+    (["--goal-g", "10", "--direction", "sideways"], "direction 'sideways' for pitch"),
+    (["--goal-g", "10", "--trials", "0"], "--trials 0"),
+    (["--interactive"], "--interactive needs a terminal"),
+])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(policy, tmp_path, args, message):
+    out = tmp_path / "coached"
+    proc = _run("coach", "--policy", str(policy), "--out", str(out), *args, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_the_dialogue_asks_again_on_a_wrong_axis(policy, tmp_path):
+    """In a pseudo-terminal: a goal, a wrong axis (asked again with the allowed values), the right one, a direction;
+    the run itself is cut short here by --trials 0 being refused after the dialogue, so no twin runs."""
+    import pexpect
+
+    child = pexpect.spawn(sys.executable, ["-m", "oneshot_lerobot.cli", "coach", "--policy", str(policy), "--out",
+                                           str(tmp_path / "p2"), "--interactive", "--trials", "0"],
+                          cwd=str(REPO_ROOT), env={**os.environ, "MUJOCO_GL": "egl"}, encoding="utf-8", timeout=120)
+    child.expect("how many grams")
+    child.sendline("25")
+    child.expect("which degree of motion")
+    child.sendline("wobble")
+    child.expect("'wobble' is not one of x, y, z, roll, pitch, yaw")
+    child.sendline("pitch")
+    child.expect(r"which direction \(down, up\)")
+    child.sendline("down")
+    child.expect("--trials 0")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 2 and not (tmp_path / "p2").exists()

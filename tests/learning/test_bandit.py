@@ -1,0 +1,86 @@
+"""The coaching bandit (`learning/bandit.py`): arms along the coached axis and direction, the c1/c2 reward, epsilon
+decaying per epoch, the model-based choice stepping towards the goal, the offline replay, goal interpolation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from oneshot_lerobot.learning.bandit import (
+    ROTATION_ARMS,
+    BanditSettings,
+    CoachBandit,
+    CoachingError,
+    CoachTrial,
+    coach_arms,
+    converged_trial,
+    goal_value,
+    replay,
+)
+
+GOAL = 0.025
+
+
+def _pour(arm_value: float) -> float:
+    """A monotone pour: more tilt delivers more (kg)."""
+    return float(np.clip(0.1 * (arm_value - 0.3), 0.0, 0.09))
+
+
+def test_arms_follow_the_axis_and_the_direction():
+    assert coach_arms("pitch", "down") == ROTATION_ARMS  # nose down is positive pitch
+    assert coach_arms("pitch", "up") == tuple(-a for a in ROTATION_ARMS)
+    assert all(a < 0 for a in coach_arms("z", "down")) and max(coach_arms("z", "up")) <= 0.04
+    with pytest.raises(CoachingError, match="direction 'sideways' for pitch: choose one of down, up"):
+        coach_arms("pitch", "sideways")
+    with pytest.raises(CoachingError, match="axis 'w'"):
+        coach_arms("w", "down")
+
+
+def test_reward_is_c1_inside_the_band_and_worse_further_outside():
+    s = BanditSettings()
+    assert s.c2 > s.c1 > 0
+    assert s.reward(GOAL + 0.004, GOAL) == s.c1
+    near, far = s.reward(GOAL + 0.008, GOAL), s.reward(GOAL + 0.020, GOAL)
+    assert far < near < 0 and s.reward(1.0, GOAL) == -s.c2
+    assert s.epsilon(0) == s.epsilon(s.epoch_trials - 1) > s.epsilon(s.epoch_trials) >= s.epsilon_min
+
+
+@pytest.mark.parametrize("method", ["epsilon", "model"])
+def test_both_methods_find_the_arm_that_delivers_the_goal(method):
+    arms = coach_arms("pitch", "down")
+    bandit = CoachBandit(arms, GOAL, method, seed=3)
+    for t in range(30):
+        arm = bandit.choose(t)
+        bandit.update(CoachTrial(t, arm, _pour(arms[arm])))
+    assert abs(_pour(arms[bandit.greedy()]) - GOAL) <= BanditSettings().tolerance_kg
+    again = replay(arms, GOAL, method, bandit.settings, 3, bandit.records)
+    assert np.array_equal(again.values, bandit.values) and again.greedy() == bandit.greedy()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_model_brackets_the_goal_within_a_few_trials(seed):
+    """It uses the arms' order: from the middle arm it steps towards the goal and interpolates between the trials
+    that fell short and over, so a monotone pour is met in a handful of trials."""
+    arms = coach_arms("pitch", "down")
+    bandit = CoachBandit(arms, GOAL, "model", seed=seed)
+    for t in range(4):
+        arm = bandit.choose(t)
+        bandit.update(CoachTrial(t, arm, _pour(arms[arm])))
+    assert abs(_pour(arms[bandit.greedy()]) - GOAL) <= BanditSettings().tolerance_kg
+
+
+def test_convergence_counts_three_greedy_trials_inside_the_band():
+    records = [CoachTrial(0, 2, 0.0), CoachTrial(1, 5, 0.0), CoachTrial(2, 5, 0.0), CoachTrial(3, 5, 0.0),
+               CoachTrial(4, 5, 0.0)]
+    truth = [0.0, GOAL, GOAL + 0.001, GOAL - 0.001, GOAL]
+    greedy = [2, 5, 5, 5, 5]
+    assert converged_trial(records, truth, GOAL, greedy) == 5  # trials 2..4 played the greedy arm (5) inside the band
+    assert converged_trial(records, [0.0] * 5, GOAL, greedy) is None
+
+
+def test_goals_between_coached_ones_are_interpolated():
+    answers = [{"goal_kg": 0.015, "value": 0.4}, {"goal_kg": 0.035, "value": 0.8}]
+    assert goal_value(answers, 0.025) == pytest.approx(0.6)
+    assert goal_value(answers, 0.015) == pytest.approx(0.4)
+    with pytest.raises(CoachingError, match="outside the coached range 15-35 g"):
+        goal_value(answers, 0.05)
