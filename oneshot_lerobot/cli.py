@@ -201,7 +201,15 @@ def _eval_suite(args: argparse.Namespace):
 def cmd_eval(args: argparse.Namespace) -> int:
     from .evaluation import evaluate
 
-    result = evaluate(Path(args.policy), Path(args.out), suite=_eval_suite(args), mode=args.mode,
+    policy = Path(args.policy)
+    if args.goal_g is not None:  # a coached policy at any goal in its coached range, by interpolation
+        from .evaluation.coaching import goal_policy
+
+        out = Path(args.out)
+        policy = goal_policy(policy, args.goal_g / 1000.0, out.with_name(f"{out.name}-policy-{args.goal_g:g}g"),
+                             overwrite=args.overwrite)
+        print(f"policy at the goal {args.goal_g:g} g (coached parameters interpolated): {policy}")
+    result = evaluate(policy, Path(args.out), suite=_eval_suite(args), mode=args.mode,
                       workers=args.workers, backend=args.backend, ray_address=args.ray_address, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
                       progress=not args.quiet, rollouts=not args.no_rollouts)
     print("\n".join(result.lines()))
@@ -551,6 +559,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo-id", default=None, help="repo id of the rollout dataset (default local/<out name>-rollouts)")
     p.add_argument("--no-rollouts", action="store_true",
                    help="skip the rollout dataset (metrics, videos and plot only; faster)")
+    p.add_argument("--goal-g", type=float, default=None,
+                   help="a coached policy (`oneshot coach`) at this goal in grams: its coached parameters interpolated "
+                        "between the coached goals (the policy used is written beside --out)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)

@@ -321,6 +321,23 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[str, dict[str, float]
     return _group({skill: (param, goal_value(rows, goal_kg)) for (skill, param), rows in by.items()})
 
 
+def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrite: bool = False) -> Path:
+    """A copy of the coached policy in `folder` at `out` whose coached parameters deliver `goal_kg` (interpolated
+    between its coached goals): what `oneshot eval --goal-g` evaluates."""
+    folder = pf.resolve_policy_folder(folder)
+    tunables = apply_goal(folder, goal_kg)
+    sequence = pf.read_skill_sequence(folder)
+    for i, spec in enumerate(sequence.skills):
+        for name, value in tunables.get(spec.skill, {}).items():
+            spec = spec.with_tunable(name, value)
+        sequence = sequence.replace_skill(i, spec)
+    with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
+        staging.mkdir()
+        pf.copy_policy_files(folder, staging)
+        pf.write_skill_sequence(staging, sequence)
+    return Path(out)
+
+
 def _group(items: dict[str, tuple[str, float]]) -> dict[str, dict[str, float]]:
     out: dict[str, dict[str, float]] = {}
     for skill, (param, value) in items.items():

@@ -137,3 +137,16 @@ def test_the_dialogue_asks_again_on_a_wrong_axis(policy, tmp_path):
     child.expect(pexpect.EOF)
     child.close()
     assert child.exitstatus == 2 and not (tmp_path / "p2").exists()
+
+
+def test_eval_at_a_goal_uses_the_coached_answer_and_refuses_goals_outside_the_coached_range(coached, tmp_path):
+    from oneshot_lerobot.evaluation.coaching import goal_policy
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    report = json.loads((coached / pf.COACH_REPORT_FILE).read_text())
+    derived = goal_policy(coached, 0.008, tmp_path / "at_8g")
+    unscoop = next(s for s in pf.read_skill_sequence(derived).skills if s.skill == "unscoop")
+    assert unscoop.coach_offsets() == {"pitch": report["greedy_value"]}
+    proc = _run("eval", "--policy", str(coached), "--out", str(tmp_path / "eval"), "--goal-g", "50")
+    assert proc.returncode == 2 and "outside the coached range 8-8 g" in proc.stderr, proc.stderr
+    assert not (tmp_path / "eval").exists() and not (tmp_path / "eval-policy-50g").exists()
