@@ -67,6 +67,7 @@ class TunableParameter:
     doc: str
     waypoints: int | None = None
     index_state: str = "waypoint"
+    stored_only: bool = False  # not filled in with its default: a spec holds it only where it was set
 
     @property
     def per_waypoint(self) -> bool:
@@ -105,10 +106,11 @@ TUNABLE_PARAMETERS: dict[str, tuple[TunableParameter, ...]] = {
 
 COACH_PARAMETERS: tuple[TunableParameter, ...] = tuple(
     TunableParameter(f"{COACH_PREFIX}{axis}", "m", -COACH_TRANSLATION_LIMIT, COACH_TRANSLATION_LIMIT,
-                     f"coached offset along the reference object's {axis} axis") for axis in COACH_TRANSLATIONS
+                     f"coached offset along the reference object's {axis} axis", stored_only=True)
+    for axis in COACH_TRANSLATIONS
 ) + tuple(
     TunableParameter(f"{COACH_PREFIX}{axis}", "rad", -COACH_ROTATION_LIMIT, COACH_ROTATION_LIMIT,
-                     f"coached turn about the tool's own {'xyz'[i]} axis ({axis})")
+                     f"coached turn about the tool's own {'xyz'[i]} axis ({axis})", stored_only=True)
     for i, axis in enumerate(COACH_ROTATIONS))
 
 
@@ -181,7 +183,7 @@ class SkillSpec:
         if unknown:
             tunable = ", ".join(known) or "none"
             raise SkillSpecError(f"skill {self.skill!r} has no tunable parameter {unknown[0]!r} (tunable: {tunable})")
-        values = {name: p.default() for name, p in known.items() if not name.startswith(COACH_PREFIX)}
+        values = {name: p.default() for name, p in known.items() if not p.stored_only}
         values.update({name: known[name].validate(v, self.skill) for name, v in self.tunables.items()})
         object.__setattr__(self, "tunables", values)
 
