@@ -113,7 +113,11 @@ def test_the_episode_ends_after_the_pour_has_weighed_what_it_delivered(policy):
     assert unscoop["t_end_s"] <= full.sim_time_s
     first = next(i for i, step in enumerate(full.trace) if step["skill"] == "unscoop")
     after = [step["skill"] for step in full.trace[first:] if step["skill"] != "unscoop"]
-    assert set(after) <= {"done"} and len(after) < 10  # the episode ended as the last skill ended, not before
+    from oneshot_lerobot.constants import CONTROL_RATE
+    from oneshot_lerobot.twin.env import SETTLED_TIME
+
+    # the episode ended within the env's settling time after the last skill, never before it
+    assert set(after) <= {"done"} and len(after) <= SETTLED_TIME * CONTROL_RATE
     delivered = full.ft_estimate["delivered_kg"]
     assert delivered is not None and not full.ft_estimate["delivered_provisional"]
     assert full.masses["target"] > 0 and abs(delivered - full.masses["target"]) < 0.002
