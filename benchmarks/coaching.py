@@ -71,7 +71,6 @@ def main() -> int:
         policy, _ = policy_for(seed, Path(args.cache))
         for method in args.methods:
             for goal_g in args.goals_g:
-                first = None
                 for cs in args.coach_seeds:
                     folder = out / str(seed) / method / f"{goal_g:g}g" / str(cs)
                     result = coach(policy, folder, CoachInput(goal_g / 1000.0),
@@ -79,8 +78,7 @@ def main() -> int:
                     converged[method].append(result.report["converged_trial"])
                     print(f"demo seed {seed} {method} goal {goal_g:g} g coach seed {cs}: converged after "
                           f"{result.report['converged_trial']} trials, answer {result.report['greedy_value']:+.2f}")
-                    if first is None:
-                        first = folder
+                first = out / str(seed) / method / f"{goal_g:g}g" / str(args.coach_seeds[0])
                 info = evaluate(first, out / str(seed) / method / f"{goal_g:g}g" / "eval", suite=suite,
                                 workers=args.workers, overwrite=True, progress=False, rollouts=False,
                                 videos=0).info

@@ -255,9 +255,9 @@ def _ask(prompt: str, parse, allowed: str) -> object:
             print(f"  '{answer}' is not one of {allowed}; try again")
 
 
-def _interactive_input(policy: str):
-    """The paper's dialogue: the robot asks the coach for the goal quantity, then the axis and the direction."""
-    from .evaluation.coaching import CoachInput, check_goal
+def _interactive_input(policy: str) -> tuple[float, str, str]:
+    """The paper's dialogue: the robot asks the coach for the goal quantity (kg), then the axis and the direction."""
+    from .evaluation.coaching import check_goal
     from .learning.bandit import AXIS_DIRECTIONS, direction_sign
 
     if not sys.stdin.isatty():
@@ -269,13 +269,22 @@ def _interactive_input(policy: str):
         check_goal(policy, value)
         return value
 
+    def known_axis(text: str) -> str:
+        if text not in AXIS_DIRECTIONS:
+            raise ValueError(text)
+        return text
+
     goal_kg = _ask("robot: how many grams should I transfer? ", goal, "a quantity in grams above 0")
     axes = ", ".join(AXIS_DIRECTIONS)
-    axis = _ask(f"robot: along which degree of motion should I change my skill ({axes})? ",
-                lambda a: a if a in AXIS_DIRECTIONS else (_ for _ in ()).throw(ValueError(a)), axes)
+    axis = _ask(f"robot: along which degree of motion should I change my skill ({axes})? ", known_axis, axes)
+
+    def known_direction(text: str) -> str:
+        direction_sign(axis, text)
+        return text
+
     words = ", ".join(AXIS_DIRECTIONS[axis])
-    direction = _ask(f"robot: which direction ({words})? ", lambda d: (direction_sign(axis, d), d)[1], words)
-    return CoachInput(goal_kg, "unscoop", axis, direction)
+    direction = _ask(f"robot: which direction ({words})? ", known_direction, words)
+    return goal_kg, axis, direction
 
 
 def _scripted_input(path: str) -> dict:
@@ -310,9 +319,9 @@ def cmd_coach(args: argparse.Namespace) -> int:
         settings.update({k: v for k, v in script.items() if k != "goal_g"})
         goal_g = float(script["goal_g"])
     elif args.interactive:
-        request = _interactive_input(args.policy)
-        goal_g = 1000 * request.goal_kg
-        settings.update(axis=request.axis, direction=request.direction)
+        goal_kg, axis, direction = _interactive_input(args.policy)
+        goal_g = 1000 * goal_kg
+        settings.update(axis=axis, direction=direction)
     else:
         if args.goal_g is None:
             raise UserError("--goal-g is required (grams to transfer), or --interactive, or --coach FILE")

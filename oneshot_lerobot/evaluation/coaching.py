@@ -151,9 +151,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
           progress: bool = True, between_trials=None) -> CoachResult:
     """Coach `policy` into `out` (see the module doc). `between_trials(bandit, row)` is called after each trial and
     may return a new CoachInput (same goal) to change the axis or direction, as a person at the robot may."""
+    from ..skills.spec import coach_parameter
     from .evaluator import nominal_twin
-    from .runner import _worker_init
-    from .trials import TrialJob, describe_trial, run_trial
+    from .trials import TrialJob, run_trials
 
     t0 = time.perf_counter()
     folder = pf.resolve_policy_folder(policy)
@@ -170,7 +170,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     twin = nominal_twin(folder)
     runner = runner or RunnerConfig()
     episode = coach_seed(seed)
-    parameter = f"coach_{request.axis}"
+    parameter = coach_parameter(request.axis)
 
     def job(t: int, arm_value: float, branch: bytes | None = None, capture: bool = False) -> TrialJob:
         s = episode + t if full_trials else episode
@@ -193,17 +193,14 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         for t in range(trials):
             arm = bandit.choose(t)
             value = bandit.arms[arm]
-            if full_trials:
-                result = run_trial(job(t, value))
-            elif branch is None:  # the first trial runs from the start and saves the twin before the coached skill
-                result = run_trial(job(t, value, capture=True))
+            first = not full_trials and branch is None  # runs from the start, saves the twin before the skill
+            (result,) = run_trials([job(t, value, branch=branch, capture=first)], runner)
+            if first:
                 branch = result.captured
                 if branch is None:
                     raise CoachingError(f"the trial never reached the {request.skill} (skill {index}): nothing to "
                                         "branch from; its skills: " + ", ".join(
                                             f"{s['skill']} {s['outcome']}" for s in result.skills))
-            else:
-                result = _run_job(run_trial, job(t, value, branch=branch), runner, describe_trial, _worker_init)
             delivered = _delivered(result)
             truth = float(result.masses.get("target", 0.0))
             record = CoachTrial(t, arm, delivered)
@@ -247,7 +244,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         "greedy_history": greedy_history, "suite": suite.to_dict(), "runner": runner.describe(), "qtable": name,
         "per_trial": rows,
     }
-    answers = [a for a in _read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
+    answers = [a for a in read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
                                                         and abs(a["goal_kg"] - request.goal_kg) < 1e-9)]
     answers.append({"goal_kg": request.goal_kg, "skill": request.skill, "skill_index": index, "parameter": parameter,
                     "value": tuned_value, "method": method, "trials": trials})
@@ -285,14 +282,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     return CoachResult(out, report)
 
 
-def _run_job(fn, job, runner: RunnerConfig, describe, init):
-    from ..parallel import run_jobs
-
-    return run_jobs(fn, [job], runner, describe=describe, init=init)[0]
-
-
-def _read_answers(folder: Path) -> list[dict]:
-    path = folder / pf.COACH_ANSWERS_FILE
+def read_answers(folder: str | Path) -> list[dict]:
+    """Every coached goal's answer in a policy folder ([] for an uncoached one)."""
+    path = Path(folder) / pf.COACH_ANSWERS_FILE
     if not path.is_file():
         return []
     try:
@@ -301,48 +293,33 @@ def _read_answers(folder: Path) -> list[dict]:
         raise CoachingError(f"{path}: not a coaching answers file ({exc})") from None
 
 
-def read_answers(folder: str | Path) -> list[dict]:
-    """Every coached goal's answer in a policy folder ([] for an uncoached one)."""
-    return _read_answers(Path(folder))
-
-
-def apply_goal(folder: str | Path, goal_kg: float) -> dict[str, dict[str, float]]:
-    """The tunables (skill name -> {parameter: value}) that make the coached policy in `folder` deliver `goal_kg`:
-    every coached parameter interpolated between its coached goals."""
+def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], float]:
+    """The coached parameters ((skill index, parameter) -> value) that make the coached policy in `folder` deliver
+    `goal_kg`: each interpolated between its coached goals."""
     from ..learning.bandit import goal_value
 
     answers = read_answers(folder)
     if not answers:
         raise CoachingError(f"--goal-g: {folder} has no coached goals ({pf.COACH_ANSWERS_FILE}); coach it first with "
                             "`oneshot coach`")
-    by: dict[tuple[str, str], list[dict]] = {}
+    by: dict[tuple[int, str], list[dict]] = {}
     for a in answers:
-        by.setdefault((a["skill"], a["parameter"]), []).append(a)
-    return _group({skill: (param, goal_value(rows, goal_kg)) for (skill, param), rows in by.items()})
+        by.setdefault((int(a["skill_index"]), a["parameter"]), []).append(a)
+    return {key: goal_value(rows, goal_kg) for key, rows in by.items()}
 
 
 def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrite: bool = False) -> Path:
     """A copy of the coached policy in `folder` at `out` whose coached parameters deliver `goal_kg` (interpolated
     between its coached goals): what `oneshot eval --goal-g` evaluates."""
     folder = pf.resolve_policy_folder(folder)
-    tunables = apply_goal(folder, goal_kg)
     sequence = pf.read_skill_sequence(folder)
-    for i, spec in enumerate(sequence.skills):
-        for name, value in tunables.get(spec.skill, {}).items():
-            spec = spec.with_tunable(name, value)
-        sequence = sequence.replace_skill(i, spec)
+    for (index, name), value in apply_goal(folder, goal_kg).items():
+        sequence = sequence.replace_skill(index, sequence.skills[index].with_tunable(name, value))
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         pf.write_skill_sequence(staging, sequence)
     return Path(out)
-
-
-def _group(items: dict[str, tuple[str, float]]) -> dict[str, dict[str, float]]:
-    out: dict[str, dict[str, float]] = {}
-    for skill, (param, value) in items.items():
-        out.setdefault(skill, {})[param] = value
-    return out
 
 
 def _artefact(bandit: CoachBandit, index: int, name: str, parameter: str, spec, request: CoachInput, method: str,

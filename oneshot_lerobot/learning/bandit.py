@@ -24,15 +24,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..errors import OneShotError
+from ..skills.spec import COACH_AXES, COACH_ROTATIONS
 
 METHODS = ("epsilon", "model")
 ROTATION_ARMS = tuple(round(0.2 + 0.1 * k, 3) for k in range(13))  # rad: 0.2 .. 1.4 (a pour's whole tilt is ~1.35)
 TRANSLATION_ARMS = tuple(round(0.005 * k, 3) for k in range(1, 7))  # m: 5 .. 30 mm
-DIRECTIONS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0, "up": 1.0, "down": -1.0,
-              "forward": 1.0, "back": -1.0, "left": 1.0, "right": -1.0}
+SIGNS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0}  # any axis: the sign itself
 # pitch is nose-down positive: the coach's "pitch down" tilts the lip down
-AXIS_DIRECTIONS = {"x": ("forward", "back"), "y": ("left", "right"), "z": ("up", "down"),
-                   "roll": ("left", "right"), "pitch": ("down", "up"), "yaw": ("left", "right")}
+AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), ("up", "down"),  # x y z
+                                        ("left", "right"), ("down", "up"), ("left", "right"))))  # roll pitch yaw
 BANDIT_FORMAT = "oneshot-lerobot coaching v1"
 
 
@@ -47,15 +47,15 @@ def direction_sign(axis: str, direction: str) -> float:
         raise CoachingError(f"axis {axis!r}: choose one of {', '.join(AXIS_DIRECTIONS)}")
     if direction in words:
         return 1.0 if direction == words[0] else -1.0
-    if direction in ("+", "-", "positive", "negative"):
-        return DIRECTIONS[direction]
+    if direction in SIGNS:
+        return SIGNS[direction]
     raise CoachingError(f"direction {direction!r} for {axis}: choose one of {', '.join(words)}, + or -")
 
 
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
     """The arms (offsets, m or rad) along `axis` in `direction`."""
     sign = direction_sign(axis, direction)
-    magnitudes = ROTATION_ARMS if axis in ("roll", "pitch", "yaw") else TRANSLATION_ARMS
+    magnitudes = ROTATION_ARMS if axis in COACH_ROTATIONS else TRANSLATION_ARMS
     return tuple(sign * m for m in magnitudes)
 
 

@@ -29,13 +29,11 @@ import numpy as np
 from ..geometry import (
     min_jerk,
     pose_from_xyzw,
-    quat_conj,
     quat_from_rotvec,
     quat_mul,
     quat_to_matrix,
     rotation_angle,
     rotation_error,
-    rotvec_from_quat,
     slerp,
     yaw_pitch_quat,
 )
@@ -150,9 +148,8 @@ class Skill:
         if not offsets:
             return pos, quats
         _, rot = ctx.world.frame(self.reference)
-        move = sum((offsets.get(axis, 0.0) * rot[:, i] for i, axis in enumerate(COACH_TRANSLATIONS)), np.zeros(3))
         turn = coach_rotation(offsets)
-        return pos + move, np.stack([quat_mul(q, turn) for q in quats])
+        return pos + coach_move(offsets, rot), np.stack([quat_mul(q, turn) for q in quats])
 
     def tune_path(self, pos: np.ndarray, quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The world path with this skill's tunable parameters applied; a skill with none keeps it as it is."""
@@ -238,6 +235,23 @@ class Skill:
         self.outcome = outcome
         self.reason = reason
         self.t_end = self.t_start + self.t if self.t_start is not None else None
+
+
+def coach_move(offsets: dict[str, float], rot: np.ndarray) -> np.ndarray:
+    """The coached move (m): the x, y, z offsets along the reference object's axes (`rot`'s columns)."""
+    return sum((offsets.get(axis, 0.0) * rot[:, i] for i, axis in enumerate(COACH_TRANSLATIONS)), np.zeros(3))
+
+
+def tilt_from_start(quats: np.ndarray) -> np.ndarray:
+    """The angle (rad) of each orientation of a path from its first."""
+    return np.array([rotation_angle(q, quats[0]) for q in quats], dtype=float)
+
+
+def tilt_weights(quats: np.ndarray) -> np.ndarray:
+    """Each pose's tilt from the path's start over the peak tilt (0 at the start, 1 at the peak; ones if flat)."""
+    tilt = tilt_from_start(quats)
+    peak = float(tilt.max())
+    return tilt / peak if peak > 0 else np.ones(len(quats))
 
 
 def coach_rotation(offsets: dict[str, float], scale: float = 1.0) -> np.ndarray:
@@ -439,9 +453,7 @@ class Unscoop(Skill):
         offset = float(self.spec.tunables.get("pour_pitch_offset", 0.0))
         if offset == 0.0:
             return pos, quats
-        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
-        peak = float(tilt.max())
-        weight = tilt / peak if peak > 0 else np.ones(len(quats))
+        weight = tilt_weights(quats)
         return pos, np.stack([quat_mul(q, yaw_pitch_quat(0.0, offset * w)) for q, w in zip(quats, weight)])
 
     def world_path(self, ctx):
@@ -455,15 +467,10 @@ class Unscoop(Skill):
         offsets = self.spec.coach_offsets()
         turns = {a: v for a, v in offsets.items() if a in COACH_ROTATIONS and v}
         if any(a in COACH_TRANSLATIONS for a in offsets):
-            _, rot = ctx.world.frame(self.reference)
-            pos = pos + sum((offsets.get(a, 0.0) * rot[:, i] for i, a in enumerate(COACH_TRANSLATIONS)), np.zeros(3))
+            pos = pos + coach_move(offsets, ctx.world.frame(self.reference)[1])
         if not turns:
             return pos, quats
-        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
-        peak = float(tilt.max())
-        weight = tilt / peak if peak > 0 else np.ones(len(quats))
-        start = quats[0]
-        return pos, np.stack([quat_mul(start, coach_rotation(turns, float(w))) for w in weight])
+        return pos, np.stack([quat_mul(quats[0], coach_rotation(turns, float(w))) for w in tilt_weights(quats)])
 
     def lower_pour(self, ctx, pos, quats):
         """Lower the pour, in proportion to the tilt, until the scoop's lowest point at the peak is
@@ -481,7 +488,7 @@ class Unscoop(Skill):
         hull = np.array([[x, y, z] for x in (-L / 2 - w, L / 2) for y in (-W / 2 - w, W / 2 + w) for z in (-w, H)])
         origin, rot = ctx.world.frame(self.reference)
         rim_z = float(origin[2] + rot[2, 2] * float(dims["inner_height"]))
-        tilt = np.array([rotation_angle(q, quats[0]) for q in quats])
+        tilt = tilt_from_start(quats)
         k = int(np.argmax(tilt))
         lowest = float(pos[k, 2] + np.min(hull @ quat_to_matrix(quats[k])[2]))
         drop = lowest - (rim_z + clearance)
@@ -493,8 +500,7 @@ class Unscoop(Skill):
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)
-        tilt = [np.linalg.norm(rotvec_from_quat(quat_mul(q, quat_conj(self.path_quat[0])))) for q in self.path_quat]
-        self.peak = int(np.argmax(tilt))
+        self.peak = int(np.argmax(tilt_from_start(self.path_quat)))
         self.u = 0.0
         self.phase = WEIGH_BEFORE
         self.phase_t = 0.0
