@@ -1,17 +1,27 @@
 """Coaching over policies learned from several demonstrations, both bandit methods, beside the issue's goals.
 
-For each demo seed (policies learned as in benchmarks/selfeval.py, cached under --cache) and coaching seed, coach
-the unscoop on (pitch, down) to each --goals-g (branched trials, --trials each) with --methods, then report:
+For each demo seed (its self-evaluated policy, cached by benchmarks/selfeval.py under --cache) and coaching seed
+(one bed each, as `oneshot coach --seed`):
+- the partial goals (--goals-g, default 15 25 35 g) are coached on the scoop, z, up (a shallower scoop carries
+  less); the full goal (--full-goal-g, the paper's 100 g) on the scoop, z, in the direction a person watching the
+  uncoached trial would say (down where it delivered less, up where more). Why the scoop and not the paper's
+  unscoop pitch: with this open-front scoop and rolling steel balls, a held pour is all or nothing (README);
+- trials branch from one saved twin state at the scoop's start. The twin is deterministic (an arm replayed from the
+  same state delivers the same grams), so each arm of a bed runs once and every bandit (goals x methods) plays on
+  those outcomes (`learning.bandit.simulate`, the choose -> trial -> update loop of `oneshot coach`). One real
+  `oneshot coach` run per demo checks this: its trials must match the memoised outcomes gram for gram.
+Figures, each beside its goal:
 1. trials until the greedy arm delivered within +-5 g of the goal (ground truth) on 3 consecutive trials: median
    per method (goal <= 10; the paper: within 30);
-2. the coached policy (the first coaching seed's) on --episodes eval episodes of the default suite: share with
-   |transferred - G| <= 5 g (goal >= 80%) and spilled <= 10 g;
-3. with two or more goals, the goal between the first two, by interpolation (`oneshot eval --goal-g`): share within
-   +-5 g (goal >= 70%).
-Every figure is printed beside its goal, per method.
+2. the coached policy (the first coaching seed's answer) on --episodes eval episodes of the default suite
+   (containers moved up to +-5 cm, 270-330 balls): share with |transferred - G| <= 5 g and spilled <= 10 g (goal >=
+   80%);
+3. the goal between the first and last partial goals by interpolation (`oneshot eval --goal-g`, from a policy
+   really coached at both): share within +-5 g (goal >= 70%).
+The F/T delivered error is benchmarks/ft_delivered.py's.
 
 Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
-      [--methods epsilon model] [--trials 12] [--episodes 20]
+      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20]
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -33,6 +44,7 @@ GOAL_WITHIN_PC = 80.0
 GOAL_INTERPOLATED_PC = 70.0
 TOLERANCE_KG = 0.005
 MAX_SPILL_KG = 0.010
+SKILL, AXIS = "scoop", "z"
 
 
 def within(eval_info: dict, goal_kg: float) -> float:
@@ -43,18 +55,71 @@ def within(eval_info: dict, goal_kg: float) -> float:
     return 100.0 * sum(ok) / max(len(ok), 1)
 
 
+class ArmTable:
+    """The outcome of every (bed, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg)."""
+
+    def __init__(self, folder: Path, suite, workers: int) -> None:
+        from oneshot_lerobot.evaluation.coaching import coached_skill_index
+        from oneshot_lerobot.evaluation.evaluator import nominal_twin
+        from oneshot_lerobot.parallel import RunnerConfig
+        from oneshot_lerobot.policies.oneshot import policy_folder as pf
+        from oneshot_lerobot.skills.spec import coach_parameter
+
+        self.folder, self.suite = folder, suite
+        self.twin = nominal_twin(folder)
+        self.sequence = pf.read_skill_sequence(folder)
+        self.index = coached_skill_index(self.sequence, SKILL)
+        self.parameter = coach_parameter(AXIS)
+        self.runner = RunnerConfig(workers=workers)
+        self.branches: dict[int, bytes] = {}
+        self.uncoached: dict[int, tuple[float, float, float]] = {}
+        self.outcomes: dict[tuple[int, float], tuple[float, float, float]] = {}
+        self.trials_run = 0
+
+    def _job(self, bed: int, value: float, capture: bool = False):
+        from oneshot_lerobot.evaluation.coaching import trial_job
+
+        return trial_job(self.folder, self.twin, self.suite, self.sequence, self.index, self.parameter, value, bed,
+                         branch=None if capture else self.branches[bed], capture=capture, trace=False)
+
+    @staticmethod
+    def _outcome(result) -> tuple[float, float, float]:
+        from oneshot_lerobot.evaluation.coaching import delivered_kg
+
+        return delivered_kg(result), float(result.masses.get("target", 0.0)), float(result.masses.get("spilled", 0.0))
+
+    def capture(self, beds: list[int]) -> None:
+        from oneshot_lerobot.evaluation.trials import run_trials
+
+        todo = [b for b in beds if b not in self.branches]
+        for bed, result in zip(todo, run_trials([self._job(b, 0.0, capture=True) for b in todo], self.runner)):
+            self.branches[bed] = result.captured
+            self.uncoached[bed] = self._outcome(result)
+            self.trials_run += 1
+
+    def get(self, keys: list[tuple[int, float]]) -> list[tuple[float, float, float]]:
+        from oneshot_lerobot.evaluation.trials import run_trials
+
+        todo = sorted({k for k in keys if k not in self.outcomes})
+        for key, result in zip(todo, run_trials([self._job(*k) for k in todo], self.runner)):
+            self.outcomes[key] = self._outcome(result)
+            self.trials_run += 1
+        return [self.outcomes[k] for k in keys]
+
+
 def main() -> int:
     import numpy as np
 
-    from benchmarks.selfeval import policy_for
     from oneshot_lerobot.evaluation import evaluate
-    from oneshot_lerobot.evaluation.coaching import CoachInput, coach, goal_policy
+    from oneshot_lerobot.evaluation.coaching import CoachInput, coach, coach_seed, goal_policy, policy_with
     from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.learning.bandit import CoachBandit, coach_arms, converged_trial, simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 101, 202])
     ap.add_argument("--coach-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     ap.add_argument("--goals-g", type=float, nargs="+", default=[15.0, 25.0, 35.0])
+    ap.add_argument("--full-goal-g", type=float, default=100.0)
     ap.add_argument("--methods", nargs="+", default=["epsilon", "model"])
     ap.add_argument("--trials", type=int, default=12)
     ap.add_argument("--episodes", type=int, default=20)
@@ -63,49 +128,109 @@ def main() -> int:
     ap.add_argument("--out", default=str(REPO / "out" / "bench_coaching"))
     args = ap.parse_args()
     out = Path(args.out)
-    suite = load_suite().replace(episodes=args.episodes)
-    converged: dict[str, list] = {m: [] for m in args.methods}
-    hits: dict[str, list] = {m: [] for m in args.methods}
-    interpolated: dict[str, list] = {m: [] for m in args.methods}
+    suite = load_suite()
+    eval_suite = suite.replace(episodes=args.episodes)
+    goals = [g / 1000.0 for g in args.goals_g] + [args.full_goal_g / 1000.0]
+    converged: dict[str, dict[str, list]] = {m: {f"{1000 * g:g}": [] for g in goals} for m in args.methods}
+    hits: dict[str, list] = {}
+    interpolated: list[float] = []
+    checks: list[str] = []
     for seed in args.seeds:
-        policy, _ = policy_for(seed, Path(args.cache))
-        for method in args.methods:
-            for goal_g in args.goals_g:
-                for cs in args.coach_seeds:
-                    folder = out / str(seed) / method / f"{goal_g:g}g" / str(cs)
-                    result = coach(policy, folder, CoachInput(goal_g / 1000.0),
-                                   trials=args.trials, method=method, seed=cs, overwrite=True, progress=False)
-                    converged[method].append(result.report["converged_trial"])
-                    print(f"demo seed {seed} {method} goal {goal_g:g} g coach seed {cs}: converged after "
-                          f"{result.report['converged_trial']} trials, answer {result.report['greedy_value']:+.2f}")
-                first = out / str(seed) / method / f"{goal_g:g}g" / str(args.coach_seeds[0])
-                info = evaluate(first, out / str(seed) / method / f"{goal_g:g}g" / "eval", suite=suite,
-                                workers=args.workers, overwrite=True, progress=False, rollouts=False,
-                                videos=0).info
-                hits[method].append(within(info, goal_g / 1000.0))
-                print(f"demo seed {seed} {method} goal {goal_g:g} g: {hits[method][-1]:.0f}% within +-5 g")
-            if len(args.goals_g) >= 2:  # coach one policy at the first two goals, evaluate the one between
-                g1, g2 = args.goals_g[:2]
-                both = out / str(seed) / method / "both"
-                coach(out / str(seed) / method / f"{g1:g}g" / str(args.coach_seeds[0]), both,
-                      CoachInput(g2 / 1000.0), trials=args.trials, method=method, seed=args.coach_seeds[0],
-                      overwrite=True, progress=False)
-                middle = (g1 + g2) / 2
-                derived = goal_policy(both, middle / 1000.0, out / str(seed) / method / "between_policy", overwrite=True)
-                info = evaluate(derived, out / str(seed) / method / "between_eval", suite=suite, workers=args.workers,
-                                overwrite=True, progress=False, rollouts=False, videos=0).info
-                interpolated[method].append(within(info, middle / 1000.0))
-                print(f"demo seed {seed} {method} goal {middle:g} g (interpolated): {interpolated[method][-1]:.0f}%")
+        t0 = time.perf_counter()
+        policy = Path(args.cache) / str(seed) / "tuned"
+        if not (policy / "skill_sequence.json").is_file():
+            print(f"demo seed {seed}: no self-evaluated policy at {policy}: run benchmarks/selfeval.py --seeds "
+                  f"{seed} first")
+            return 2
+        table = ArmTable(policy, suite, args.workers)
+        beds = [coach_seed(cs) for cs in args.coach_seeds]
+        table.capture(beds)
+        bandits, tags = [], []
+        for cs, bed in zip(args.coach_seeds, beds):
+            for goal in goals:
+                if goal in goals[:-1]:
+                    direction = "up"
+                else:  # what a person watching the uncoached trial says: more (down) or less (up)
+                    direction = "down" if table.uncoached[bed][1] < goal else "up"
+                arms = coach_arms(AXIS, direction)
+                for method in args.methods:
+                    bandits.append(CoachBandit(arms, goal, method, seed=cs))
+                    tags.append((cs, bed, goal, method, arms))
+
+        def outcomes(batch):
+            got = table.get([(tags[i][1], tags[i][4][arm]) for i, arm in batch])
+            return [(ft, truth) for ft, truth, _ in got]
+
+        histories = simulate(bandits, args.trials, outcomes)
+        answers: dict[tuple[float, str], float] = {}
+        for bandit, (cs, bed, goal, method, arms), (greedy, truths) in zip(bandits, tags, histories):
+            c = converged_trial(bandit.records, truths, goal, greedy, TOLERANCE_KG)
+            converged[method][f"{1000 * goal:g}"].append(c)
+            if cs == args.coach_seeds[0]:
+                answers[(goal, method)] = arms[bandit.greedy()]
+            tried = table.outcomes.get((bed, arms[bandit.greedy()]))
+            print(f"demo seed {seed} coach seed {cs} goal {1000 * goal:g} g {method}: converged after {c} trials, "
+                  f"answer z {1000 * arms[bandit.greedy()]:+.1f} mm "
+                  + (f"delivering {1000 * tried[1]:.1f} g" if tried else "(predicted, not tried)")
+                  + f" (uncoached {1000 * table.uncoached[bed][1]:.1f} g)")
+        # one real `oneshot coach` run: it must see the memoised outcomes
+        lo, hi = goals[0], goals[-2]
+        first = out / str(seed) / "coached_lo"
+        real = coach(policy, first, CoachInput(lo, SKILL, AXIS, "up"), trials=args.trials, method=args.methods[0],
+                     seed=args.coach_seeds[0], overwrite=True, progress=False)
+        rows = real.report["per_trial"]
+        bed = beds[0]
+        same = sum(abs(r["delivered_kg"] - table.get([(bed, r["arm_value"])])[0][0]) < 1e-9 for r in rows)
+        checks.append(f"demo seed {seed}: `oneshot coach` matched the memoised outcomes on {same}/{len(rows)} trials")
+        print(checks[-1])
+        both = out / str(seed) / "coached_lo_hi"
+        coach(first, both, CoachInput(hi, SKILL, AXIS, "up"), trials=args.trials, method=args.methods[0],
+              seed=args.coach_seeds[0], overwrite=True, progress=False)
+        # evaluations: each distinct answer once
+        evaluated: dict[float, dict] = {}
+        partial = goals[:-1]
+        for (goal, method), value in sorted(answers.items()):
+            if goal not in (partial[len(partial) // 2], goals[-1]):
+                continue  # the middle partial goal and the full goal are evaluated
+            if value not in evaluated:
+                folder = policy_with(policy, {(table.index, table.parameter): value},
+                                     out / str(seed) / f"z{1000 * value:+.1f}mm", overwrite=True)
+                evaluated[value] = evaluate(folder, out / str(seed) / f"eval_z{1000 * value:+.1f}mm",
+                                            suite=eval_suite, workers=args.workers, overwrite=True, progress=False,
+                                            rollouts=False, videos=0).info
+            pc = within(evaluated[value], goal)
+            hits.setdefault(f"{method} {1000 * goal:g} g", []).append(pc)
+            med = evaluated[value]["aggregated"]["median_transferred_g"]
+            print(f"demo seed {seed} goal {1000 * goal:g} g {method}: z {1000 * value:+.1f} mm, {pc:.0f}% of "
+                  f"{args.episodes} eval episodes within +-5 g (median {med:.1f} g)")
+        middle = (lo + hi) / 2
+        derived = goal_policy(both, middle, out / str(seed) / "between_policy", overwrite=True)
+        info = evaluate(derived, out / str(seed) / "between_eval", suite=eval_suite, workers=args.workers,
+                        overwrite=True, progress=False, rollouts=False, videos=0).info
+        interpolated.append(within(info, middle))
+        print(f"demo seed {seed} goal {1000 * middle:g} g interpolated between {1000 * lo:g} and {1000 * hi:g} g: "
+              f"{interpolated[-1]:.0f}% within +-5 g (median {info['aggregated']['median_transferred_g']:.1f} g); "
+              f"{table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
     print()
+    for check in checks:
+        print(check)
     for method in args.methods:
-        done = [c for c in converged[method] if c is not None]
-        med = float(np.median(done)) if len(done) == len(converged[method]) and done else float("inf")
-        print(f"{method}: trials to converge median {med:g} (goal <= {GOAL_TRIALS}; {len(done)}/"
-              f"{len(converged[method])} converged); within +-5 g worst {min(hits[method]):.0f}% (goal >= "
-              f"{GOAL_WITHIN_PC:g}%)" + (f"; interpolated worst {min(interpolated[method]):.0f}% (goal >= "
-                                          f"{GOAL_INTERPOLATED_PC:g}%)" if interpolated[method] else ""))
+        every = [c for cs in converged[method].values() for c in cs]
+        done = [c for c in every if c is not None]
+        med = float(np.median([c if c is not None else np.inf for c in every]))
+        per_goal = ", ".join(f"{g} g {float(np.median([c if c is not None else np.inf for c in cs])):g}"
+                             for g, cs in converged[method].items())
+        print(f"{method}: trials to converge, median {med:g} (goal <= {GOAL_TRIALS}; the paper: within 30); "
+              f"{len(done)}/{len(every)} converged within {args.trials} trials; per goal: {per_goal}")
+    for name, pcs in hits.items():
+        print(f"coached policy {name}: within +-5 g, worst demo {min(pcs):.0f}%, median {float(np.median(pcs)):.0f}% "
+              f"(goal >= {GOAL_WITHIN_PC:g}%)")
+    if interpolated:
+        print(f"interpolated goal: within +-5 g, worst demo {min(interpolated):.0f}%, median "
+              f"{float(np.median(interpolated)):.0f}% (goal >= {GOAL_INTERPOLATED_PC:g}%)")
+    out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"converged": converged, "within_pc": hits,
-                                                  "interpolated_pc": interpolated}, indent=1))
+                                                  "interpolated_pc": interpolated, "checks": checks}, indent=1))
     return 0
 
 

@@ -139,7 +139,20 @@ def coach_seed(seed: int) -> int:
     return COACH_SEED_BASE + 10_000 * seed
 
 
-def _delivered(result) -> float:
+def trial_job(folder: Path, twin, suite: EvalSuite, sequence, index: int, parameter: str, arm_value: float,
+              seed: int, *, branch: bytes | None = None, capture: bool = False, trace: bool = True):
+    """One coaching trial: the whole sequence on episode `seed`'s bed with skill `index`'s `parameter` at
+    `arm_value`, branched from `branch` (the twin saved at that skill's start) or saving it (`capture`)."""
+    from .trials import TrialJob
+
+    return TrialJob(str(folder), twin, seed=seed, n_balls=suite.ball_count_for(seed),
+                    container_shift_m=suite.container_shift_m, max_steps=suite.max_episode_steps, trace=trace,
+                    start_skill=index if branch is not None else None, branch=branch,
+                    capture_at=index if capture else None, stop_skill=len(sequence) - 1,
+                    tunables={sequence.skills[index].skill: {parameter: arm_value}} if arm_value else {})
+
+
+def delivered_kg(result) -> float:
     """What the F/T says left the scoop over the target (kg; 0 where the pour did not weigh)."""
     value = result.ft_estimate.get("delivered_kg")
     return float(value) if value is not None else 0.0
@@ -153,7 +166,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     may return a new CoachInput (same goal) to change the axis or direction, as a person at the robot may."""
     from ..skills.spec import coach_parameter
     from .evaluator import nominal_twin
-    from .trials import TrialJob, run_trials
+    from .trials import run_trials
 
     t0 = time.perf_counter()
     folder = pf.resolve_policy_folder(policy)
@@ -172,13 +185,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     episode = coach_seed(seed)
     parameter = coach_parameter(request.axis)
 
-    def job(t: int, arm_value: float, branch: bytes | None = None, capture: bool = False) -> TrialJob:
-        s = episode + t if full_trials else episode
-        return TrialJob(str(folder), twin, seed=s, n_balls=suite.ball_count_for(s),
-                        container_shift_m=suite.container_shift_m, max_steps=suite.max_episode_steps, trace=True,
-                        start_skill=index if branch is not None else None, branch=branch,
-                        capture_at=index if capture else None, stop_skill=len(sequence) - 1,
-                        tunables={sequence.skills[index].skill: {parameter: arm_value}} if arm_value else {})
+    def job(t: int, arm_value: float, branch: bytes | None = None, capture: bool = False):
+        return trial_job(folder, twin, suite, sequence, index, parameter, arm_value,
+                         episode + t if full_trials else episode, branch=branch, capture=capture)
 
     from tqdm import tqdm
 
@@ -201,7 +210,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                     raise CoachingError(f"the trial never reached the {request.skill} (skill {index}): nothing to "
                                         "branch from; its skills: " + ", ".join(
                                             f"{s['skill']} {s['outcome']}" for s in result.skills))
-            delivered = _delivered(result)
+            delivered = delivered_kg(result)
             truth = float(result.masses.get("target", 0.0))
             record = CoachTrial(t, arm, delivered)
             reward = bandit.update(record)
@@ -311,14 +320,23 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], floa
 def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrite: bool = False) -> Path:
     """A copy of the coached policy in `folder` at `out` whose coached parameters deliver `goal_kg` (interpolated
     between its coached goals): what `oneshot eval --goal-g` evaluates."""
+    return policy_with(folder, apply_goal(folder, goal_kg), out, overwrite=overwrite)
+
+
+def policy_with(folder: str | Path, values: dict[tuple[int, str], float], out: str | Path, *,
+                overwrite: bool = False) -> Path:
+    """A copy of the policy in `folder` at `out` with tunables set ((skill index, parameter) -> value)."""
     folder = pf.resolve_policy_folder(folder)
     sequence = pf.read_skill_sequence(folder)
-    for (index, name), value in apply_goal(folder, goal_kg).items():
+    for (index, name), value in values.items():
         sequence = sequence.replace_skill(index, sequence.skills[index].with_tunable(name, value))
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         pf.write_skill_sequence(staging, sequence)
+        from ..learn import _write_lerobot_files
+
+        _write_lerobot_files(staging)
     return Path(out)
 
 

@@ -2,7 +2,8 @@
 wrist F/T says was delivered, and two ways of choosing the next arm.
 
 - Arms: offsets of the coached skill along the coached axis, in the coached direction, from the demonstrated pose
-  (`coach_arms`): for a turn ROTATION_ARMS (rad), for a move TRANSLATION_ARMS (m), each times the direction's sign.
+  (`coach_arms`): for a turn ROTATION_ARMS (rad, 0.2 .. 1.4 in 0.1 steps), for a move TRANSLATION_ARMS (m, 0.5 ..
+  12 mm in 0.5 mm steps), each times the direction's sign.
 - Reward of a trial that delivered d for a goal G (kg): R = c1 inside the tolerance |d - G| <= tol, else
   -c2 min(|d - G| / G, 1): the paper's c1/c2 form (c2 > c1 > 0), shaped outside the band so that a near miss beats
   a far one.
@@ -28,7 +29,9 @@ from ..skills.spec import COACH_AXES, COACH_ROTATIONS
 
 METHODS = ("epsilon", "model")
 ROTATION_ARMS = tuple(round(0.2 + 0.1 * k, 3) for k in range(13))  # rad: 0.2 .. 1.4 (a pour's whole tilt is ~1.35)
-TRANSLATION_ARMS = tuple(round(0.005 * k, 3) for k in range(1, 7))  # m: 5 .. 30 mm
+# m: 0.5 .. 12 mm in 0.5 mm steps. The scoop's fill is steep in its depth (about 13 g per mm near the
+# demonstrated depth on the twin), so steps finer than the +-5 g goal band need half a millimetre.
+TRANSLATION_ARMS = tuple(round(0.0005 * k, 4) for k in range(1, 25))
 SIGNS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0}  # any axis: the sign itself
 # pitch is nose-down positive: the coach's "pitch down" tilts the lip down
 AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), ("up", "down"),  # x y z
@@ -222,6 +225,23 @@ def replay(arms, goal_kg: float, method: str, settings: BanditSettings, seed: in
     for record in records:
         bandit.update(record)
     return bandit
+
+
+def simulate(bandits: list[CoachBandit], trials: int, outcomes) -> list[tuple[list[int], list[float]]]:
+    """Play `trials` trials of each bandit in lock-step, where `outcomes([(bandit index, arm), ...])` gives each its
+    (F/T delivered kg, true delivered kg), e.g. the branched trials of one saved state, run together (the twin is
+    deterministic: an arm replayed from the same state delivers the same, so a benchmark may memoise them).
+    Returns per bandit the greedy arm after each trial and the true kg per trial (for `converged_trial`).
+    `oneshot coach` plays the same choose -> trial -> update loop, one trial at a time, on the twin."""
+    histories: list[tuple[list[int], list[float]]] = [([], []) for _ in bandits]
+    for t in range(trials):
+        arms = [b.choose(t) for b in bandits]
+        for i, (bandit, arm, (delivered, truth)) in enumerate(
+                zip(bandits, arms, outcomes(list(enumerate(arms))))):
+            bandit.update(CoachTrial(t, arm, float(delivered)))
+            histories[i][0].append(bandit.greedy())
+            histories[i][1].append(float(truth))
+    return histories
 
 
 def converged_trial(records: list[CoachTrial], truth_kg: list[float], goal_kg: float, greedy_history: list[int],
