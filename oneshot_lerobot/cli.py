@@ -21,6 +21,9 @@ DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short
 DEMO_EVAL_VIDEOS = 2
 MIN_CALIBRATION_DRAGS = 5  # one more than the constants of the larger RFT fit
 DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
+DEMO_COACH_GOAL_G = 100.0  # the paper's coaching goal ("unscoop 100 g")
+DEMO_COACH_SCOOP_TRIALS = 8  # the scoop on z first: what it carries sets what the pour can deliver
+DEMO_COACH_POUR_TRIALS = 6  # then the paper's input, the unscoop on pitch down
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
 OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "coach", "rft-calibrate", "demo")
@@ -403,7 +406,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    steps = 6
+    steps = 8
     print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
@@ -456,11 +459,56 @@ def cmd_demo(args: argparse.Namespace) -> int:
     s = selfeval.report["summary"]
     print(f"  scoop effort (F/T work, median of the first vs last {s['window']} trials): {s['first_ft_work_j']:.3f} "
           f"-> {s['last_ft_work_j']:.3f} J")
+
+    coached = _demo_coaching(args, out_dir, tuned, results["self-evaluated"], suite, steps)
     print(f"\ndone: bag     {bag.resolve()}\n      dataset {dataset.resolve()} "
           f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}"
           f"\n      tuned   {tuned.resolve()} (Q-table in qtables/, trials in selfeval/rollouts, plots in selfeval/)"
-          f"\n      eval    {(out_dir / 'eval').resolve()} and {(out_dir / 'eval_selfeval').resolve()}")
+          f"\n      coached {coached.resolve()} (bandit tables in qtables/coach_*, trials in coach/rollouts, plots "
+          f"in coach/)"
+          f"\n      eval    {(out_dir / 'eval').resolve()}, {(out_dir / 'eval_selfeval').resolve()} and "
+          f"{(out_dir / 'eval_coached').resolve()}")
     return 0
+
+
+def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_eval, suite, steps: int) -> Path:
+    """make demo's coaching: the paper's goal (100 g) through the scripted coach, in two inputs. First the scoop on
+    z, in the direction a person watching the self-evaluated policy would give (down where it delivered less than
+    the goal: dig deeper), since the pour can only deliver what the scoop carries; then the paper's own input, the
+    unscoop on pitch down. Then the coached policy is evaluated at the goal."""
+    from .evaluation import evaluate
+    from .evaluation.coaching import CoachInput, coach
+
+    goal_kg = DEMO_COACH_GOAL_G / 1000.0
+    delivered_g = float(tuned_eval.info["aggregated"]["median_transferred_g"])
+    direction = "down" if delivered_g < DEMO_COACH_GOAL_G else "up"
+    scooped = out_dir / "policy_coached_scoop"
+    coached = out_dir / "policy_coached"
+    # the scoop's depth with the model-based bandit (its fill rises with depth: the arms' order pays), the pour
+    # with the paper's epsilon-greedy
+    inputs = ((scooped, CoachInput(goal_kg, "scoop", "z", direction), "model", DEMO_COACH_SCOOP_TRIALS, tuned),
+              (coached, CoachInput(goal_kg, "unscoop", "pitch", "down"), "epsilon", DEMO_COACH_POUR_TRIALS, scooped))
+    for out, request, method, trials, source in inputs:
+        print(f"\n[7/{steps}] coaching {source.name} to deliver {DEMO_COACH_GOAL_G:g} g: {request.skill} on "
+              f"{request.axis} {request.direction} (the self-evaluated policy delivered a median {delivered_g:.1f} g), "
+              f"{method} bandit, {trials} trials -> {out}")
+        result = coach(source, out, request, trials=trials, method=method, overwrite=args.overwrite,
+                       progress=not args.quiet)
+        print("\n".join(result.lines()))
+    evaluation = out_dir / "eval_coached"
+    print(f"\n[8/{steps}] evaluating the coached policy at {DEMO_COACH_GOAL_G:g} g on the same {suite.episodes} "
+          f"episodes -> {evaluation}")
+    res = evaluate(coached, evaluation, suite=suite, overwrite=args.overwrite, progress=not args.quiet,
+                   videos=min(DEMO_EVAL_VIDEOS, suite.episodes))
+    print("\n".join(res.lines()))
+    from .learning.bandit import BanditSettings
+
+    band_g = 1000 * BanditSettings().tolerance_kg
+    grams = [e["transferred_g"] for e in res.info["per_episode"]]
+    hits = sum(abs(g - DEMO_COACH_GOAL_G) <= band_g for g in grams)
+    print(f"  coached at {DEMO_COACH_GOAL_G:g} g: delivered {', '.join(f'{g:.0f}' for g in grams)} g; {hits}/"
+          f"{len(grams)} within +-{band_g:g} g of the goal")
+    return coached
 
 
 def build_parser() -> argparse.ArgumentParser:

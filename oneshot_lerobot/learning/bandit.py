@@ -149,10 +149,10 @@ class CoachBandit:
             tried = [r.arm for r in self.records]
             inside = np.arange(min(tried), max(tried) + 1)
             return int(inside[np.argmin(np.abs(predicted[inside] - self.goal_kg))])
-        if self.method == "epsilon":
-            tried = best[self.counts[best] > 0]
-            if len(tried) and values.max() > 0:
-                return int(tried[0])
+        if self.method == "epsilon" and self.counts.any():
+            # the answer is a tried arm: an untried one's 0 only makes the search try it
+            tried_values = np.where(self.counts > 0, values, -np.inf)
+            return int(np.flatnonzero(tried_values == tried_values.max())[0])
         return int(best[0])
 
     # ------------------------------------------------------------------ choosing

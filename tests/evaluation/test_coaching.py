@@ -147,6 +147,11 @@ def test_eval_at_a_goal_uses_the_coached_answer_and_refuses_goals_outside_the_co
     derived = goal_policy(coached, 0.008, tmp_path / "at_8g")
     unscoop = next(s for s in pf.read_skill_sequence(derived).skills if s.skill == "unscoop")
     assert unscoop.coach_offsets() == {"pitch": report["greedy_value"]}
+    from oneshot_lerobot.policies.oneshot.modeling_oneshot import OneShotPolicy
+
+    loaded = OneShotPolicy.from_pretrained(str(derived))  # what `oneshot eval` and `lerobot-eval` load
+    pour = next(s for s in loaded.skill_sequence["skills"] if s["skill"] == "unscoop")
+    assert pour["tunables"]["coach_pitch"] == report["greedy_value"]
     proc = _run("eval", "--policy", str(coached), "--out", str(tmp_path / "eval"), "--goal-g", "50")
     assert proc.returncode == 2 and "outside the coached range 8-8 g" in proc.stderr, proc.stderr
     assert not (tmp_path / "eval").exists() and not (tmp_path / "eval-policy-50g").exists()

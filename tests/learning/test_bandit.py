@@ -16,6 +16,7 @@ from oneshot_lerobot.learning.bandit import (
     converged_trial,
     goal_value,
     replay,
+    simulate,
 )
 
 GOAL = 0.025
@@ -84,3 +85,27 @@ def test_goals_between_coached_ones_are_interpolated():
     assert goal_value(answers, 0.015) == pytest.approx(0.4)
     with pytest.raises(CoachingError, match="outside the coached range 15-35 g"):
         goal_value(answers, 0.05)
+
+
+@pytest.mark.parametrize("method", ["epsilon", "model"])
+def test_simulate_plays_the_same_loop_as_choosing_and_updating_by_hand(method):
+    arms = coach_arms("pitch", "down")
+    by_hand = CoachBandit(arms, GOAL, method, seed=3)
+    greedy = []
+    for t in range(8):
+        arm = by_hand.choose(t)
+        by_hand.update(CoachTrial(t, arm, _pour(arms[arm])))
+        greedy.append(by_hand.greedy())
+    played = [CoachBandit(arms, GOAL, method, seed=3), CoachBandit(arms, 2 * GOAL, method, seed=3)]
+    asked = []
+
+    def outcomes(batch):
+        asked.append(len(batch))
+        return [(_pour(played[i].arms[arm]), _pour(played[i].arms[arm])) for i, arm in batch]
+
+    (history, truths), (other, _) = simulate(played, 8, outcomes)
+    assert asked == [2] * 8  # one batch per trial, one arm per bandit
+    assert [r.arm for r in played[0].records] == [r.arm for r in by_hand.records] and history == greedy
+    assert truths == [r.delivered_kg for r in by_hand.records]
+    assert np.allclose(played[0].values, by_hand.values)
+    assert [r.arm for r in played[1].records] != [r.arm for r in by_hand.records]  # its own goal, its own arms
