@@ -60,6 +60,10 @@ class SkillGains:
     SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
     SCOOP_TIME_SCALE: float = 1.5  # the robot drags slower than the person did: the balls have time to flow in
     SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
+    SCOOP_SURFACE_FOLLOW: float = 1.0  # share of the bed's measured rise (vs the demonstration's) the scoop's path
+    # follows: it keeps the demonstrated depth below the surface, so a fuller bed does not fill it more (the fill is
+    # ~13 g per mm of depth on the twin; 270-330 balls move the surface ~+-1 mm); 0: as demonstrated
+    SCOOP_SURFACE_LIMIT: float = 0.015  # m: the most the scoop's path is moved for the surface
     UNSCOOP_TIME_SCALE: float = 4.0  # a robot pours slower than the person did: the payload starts to slide at a
     # smaller tilt and trickles off the lip (at 2.5x a 90 g payload left at once and bounced over the far wall)
     UNSCOOP_RETURN_TIME_SCALE: float = 1.5  # the emptied scoop orients back at this fraction of the person's speed
@@ -405,6 +409,17 @@ class Scoop(Skill):
         if not np.any(offsets):
             return pos, quats
         return pos, pitch_along(quats, offsets)
+
+    def world_path(self, ctx):
+        """The demonstrated path, kept at the demonstrated depth below the bed's surface the camera measured before
+        the first skill (`WorldModel.surface_shift`; unchanged where no depth was seen, e.g. under lerobot-eval)."""
+        pos, quats = super().world_path(ctx)
+        rise = ctx.gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(ctx.gains.SCOOP_SURFACE_LIMIT)
+        if rise == 0.0:
+            return pos, quats
+        pos = pos.copy()
+        pos[:, 2] += rise
+        return pos, quats
 
     def start(self, ctx, state, clock) -> None:
         super().start(ctx, state, clock)

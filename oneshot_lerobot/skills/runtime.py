@@ -53,7 +53,7 @@ class SkillRuntime:
 
     def __init__(self, sequence: SkillSequence | dict, objects_yaml: Path, camera: dict,
                  tracked: dict[str, np.ndarray], *, mode: str = "skills", gains: dict | None = None,
-                 source: str = "policy") -> None:
+                 source: str = "policy", demo_bed_surface_m: float | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode={mode!r}: choose one of {', '.join(MODES)}")
         if not isinstance(sequence, SkillSequence):
@@ -73,7 +73,8 @@ class SkillRuntime:
         if missing:
             raise SkillRuntimeError(f"{source}: the skill sequence refers to {missing[0]!r}, which has no demonstrated "
                                     f"poses in {policy_folder.TRACKED_POSES_FILE}: re-run `oneshot learn`")
-        self.world = WorldModel.create(objects_yaml, camera, demo_objects) if mode == "skills" else None
+        self.world = WorldModel.create(objects_yaml, camera, demo_objects,
+                                       demo_bed_surface_m=demo_bed_surface_m) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
         self.demo_tool = np.asarray(tracked[policy_folder.TOOL_KEY], dtype=float)
         self._replay_pos, self._replay_quat = pose_from_xyzw(_bridge(self.demo_tool))
@@ -93,7 +94,7 @@ class SkillRuntime:
         except policy_folder.PolicyFolderError as exc:
             raise SkillRuntimeError(str(exc)) from None
         return cls(files.sequence, files.objects_yaml, files.camera, files.tracked, mode=mode, gains=gains,
-                   source=str(folder))
+                   source=str(folder), demo_bed_surface_m=files.bed_surface_m)
 
     # ------------------------------------------------------------------ episode
     def reset(self) -> None:

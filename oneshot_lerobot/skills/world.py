@@ -33,6 +33,7 @@ STILL_SPEED = 0.02  # m/s: below this TCP speed (and STILL_ANGULAR_SPEED) the F/
 STILL_ANGULAR_SPEED = 0.2  # rad/s
 SETTLE_TIME = 0.15  # s the tool must be still before its payload reading counts
 HORIZONTAL_MARKER_COS = 0.99  # a marker whose normal is within ~8 deg of its object's z lies flat
+SOURCE_ROLE = "source"  # the object database's id of the container the medium is scooped from
 
 
 @dataclass
@@ -140,10 +141,15 @@ class WorldModel:
     estimator: object  # perception.estimator.MarkerPoseEstimator
     objects: dict[str, ObjectEstimate]
     _samples: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    demo_bed_surface_m: float | None = None  # the bed's surface over the source's floor as demonstrated
+    bed_surface_m: float | None = None  # ... as the camera measured it this episode (None: no depth seen)
+    _surface_depths: list[np.ndarray] = field(default_factory=list)
 
     @classmethod
-    def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray]) -> WorldModel:
-        """`demo_object_poses`: object id -> (n, 7) x y z qx qy qz qw over the demonstration."""
+    def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray], *,
+               demo_bed_surface_m: float | None = None) -> WorldModel:
+        """`demo_object_poses`: object id -> (n, 7) x y z qx qy qz qw over the demonstration;
+        `demo_bed_surface_m`: the demonstration's bed surface (demo_goal.json), what the scoop's depth is kept to."""
         from ..perception.camera import CameraModel
         from ..perception.estimator import MarkerPoseEstimator
         from ..perception.objects import load_objects
@@ -156,10 +162,12 @@ class WorldModel:
             pos, quats = pose_from_xyzw(poses[np.all(np.isfinite(poses), axis=1)])
             demo = np.concatenate([np.median(pos, axis=0), quats[len(quats) // 2]])
             objects[oid] = ObjectEstimate(oid, demo, demo.copy())
-        return cls(estimator, objects)
+        return cls(estimator, objects, demo_bed_surface_m=demo_bed_surface_m)
 
     def reset(self) -> None:
         self._samples = {}
+        self.bed_surface_m = None
+        self._surface_depths = []
         for est in self.objects.values():
             est.pose = est.demo_pose.copy()
             est.seen_frames = 0
@@ -176,6 +184,8 @@ class WorldModel:
         if depth_mm is None:
             self._observe_on_plane(rgb)
             return
+        if self.bed_surface_m is None:
+            self._surface_depths.append(np.asarray(depth_mm))
         found = self.estimator.estimate(rgb, depth_mm)
         for oid, obs in found.items():
             if oid in self.objects and obs.confidence >= MIN_CONFIDENCE:
@@ -207,8 +217,37 @@ class WorldModel:
             pose = pose_xyzw_from_matrix(world_from_marker @ np.linalg.inv(object_from_marker))
             self._samples.setdefault(obj.id, []).append(pose)
 
+    def surface_shift(self, limit: float) -> float:
+        """How much higher (m) the bed's surface is now than when demonstrated, within +-limit (0 unmeasured)."""
+        if self.bed_surface_m is None or self.demo_bed_surface_m is None:
+            return 0.0
+        return float(np.clip(self.bed_surface_m - self.demo_bed_surface_m, -limit, limit))
+
+    def _measure_surface(self) -> None:
+        """The bed's surface over the source container (re-targeted) from the depth frames seen before the first
+        skill, measured as `oneshot learn` measured the demonstration's (`perception.quantity`)."""
+        from ..perception.quantity import QuantityError, bed_surface_height
+
+        frames, self._surface_depths = self._surface_depths, []
+        source = self.objects.get(SOURCE_ROLE)
+        db = self.estimator.objects
+        if not frames or source is None or SOURCE_ROLE not in db:
+            return
+        pose = source.pose
+        xyzw = np.concatenate([pose[:3], pose[4:], pose[3:4]])[None, :]
+        try:
+            self.bed_surface_m = bed_surface_height(frames, self.estimator.camera, xyzw, db[SOURCE_ROLE].dimensions)
+        except QuantityError:
+            self.bed_surface_m = None
+
     def commit(self) -> None:
-        """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated)."""
+        """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated),
+        then measure the bed's surface in the re-targeted source container (once an episode)."""
+        self._commit_poses()
+        if self.bed_surface_m is None and self._surface_depths:
+            self._measure_surface()
+
+    def _commit_poses(self) -> None:
         for oid, samples in self._samples.items():
             est = self.objects[oid]
             pos, quats = pose_from_xyzw(np.stack(samples))

@@ -302,6 +302,7 @@ class RuntimeFiles:
     objects_yaml: Path
     camera: dict
     tracked: dict[str, np.ndarray]
+    bed_surface_m: float | None = None  # the demonstration's bed surface over the source's floor (demo_goal.json)
 
 
 def read_runtime_files(folder: Path) -> RuntimeFiles:
@@ -313,7 +314,10 @@ def read_runtime_files(folder: Path) -> RuntimeFiles:
     sequence = _read_json(folder / SKILL_SEQUENCE_FILE)
     if not isinstance(sequence, dict):
         raise PolicyFolderError(f"{folder / SKILL_SEQUENCE_FILE}: expected a JSON object: {RELEARN}")
-    return RuntimeFiles(sequence, folder / OBJECTS_FILE, read_camera(folder), read_tracked_poses(folder))
+    goal = read_demo_goal(folder) or {}
+    surface = goal.get("bed_surface_m")
+    return RuntimeFiles(sequence, folder / OBJECTS_FILE, read_camera(folder), read_tracked_poses(folder),
+                        float(surface) if surface is not None else None)
 
 
 def check_policy_folder(folder: Path, *, lerobot_files: bool = True) -> dict:
