@@ -104,3 +104,33 @@ def test_retune_sets_tunables_by_skill_name_and_refuses_unknown_skills(folder):
         rt.retune({"stir": {"x": 1.0}})
     with pytest.raises(SkillRuntimeError, match="no skill 'stir'"):
         rt.skill_index("stir")
+
+
+def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(folder):
+    """More balls, a higher surface (measured from the depth frames seen before the first skill), and the scoop's
+    path moved up by that rise; nothing else of the path changes."""
+    from oneshot_lerobot.constants import CAMERA
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.skills.library import SkillGains
+    from oneshot_lerobot.skills.runtime import PERCEIVE_STEPS, SkillRuntime
+    from oneshot_lerobot.twin.env import make_env
+
+    limit = SkillGains().SCOOP_SURFACE_LIMIT
+    measured, shifts, paths = [], [], []
+    for n_balls in (150, 300):
+        env = make_env(nominal_twin(folder).replace(n_balls=n_balls), obs_type="pixels_agent_pos")
+        try:
+            obs, _ = env.reset(seed=0)
+            rt = SkillRuntime.from_folder(folder)
+            for _ in range(PERCEIVE_STEPS):
+                obs, *_ = env.step(rt.act(obs["agent_pos"], obs["pixels"][CAMERA], obs["depth"][CAMERA]))
+        finally:
+            env.close()
+        measured.append(rt.world.bed_surface_m)
+        shifts.append(rt.world.surface_shift(limit))
+        scoop = next(s for s in rt.skills if s.name == "scoop")
+        paths.append(scoop.world_path(rt.ctx)[0])
+    assert None not in measured and measured[1] - measured[0] > 0.003  # 150 more balls: millimetres higher
+    assert rt.world.demo_bed_surface_m is not None
+    assert paths[1][:, 2] - paths[0][:, 2] == pytest.approx(np.full(len(paths[0]), shifts[1] - shifts[0]), abs=1e-9)
+    assert paths[1][:, :2] == pytest.approx(paths[0][:, :2], abs=1e-9)
