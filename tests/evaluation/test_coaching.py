@@ -155,3 +155,36 @@ def test_eval_at_a_goal_uses_the_coached_answer_and_refuses_goals_outside_the_co
     proc = _run("eval", "--policy", str(coached), "--out", str(tmp_path / "eval"), "--goal-g", "50")
     assert proc.returncode == 2 and "outside the coached range 8-8 g" in proc.stderr, proc.stderr
     assert not (tmp_path / "eval").exists() and not (tmp_path / "eval-policy-50g").exists()
+
+
+def test_ctrl_c_during_coaching_leaves_the_policy_untouched_and_nothing_at_out(policy, suite, tmp_path):
+    """SIGINT to the process group (what a terminal's Ctrl-C sends) while the trials run: exit 130, the input policy
+    byte for byte as it was, nothing at --out."""
+    import hashlib
+    import signal
+    import time
+
+    def digest(folder: Path) -> dict[str, str]:
+        return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    before = digest(policy)
+    out = tmp_path / "p2"
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([*ONESHOT, "coach", "--policy", str(policy), "--out", str(out), "--goal-g", "8",
+                             "--trials", "6", "--suite", str(suite)], cwd=REPO_ROOT, env=env,
+                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 300
+    seen = b""
+    while time.time() < deadline and b"coach:" not in seen:  # the progress bar is up: the trials have begun
+        chunk = os.read(proc.stderr.fileno(), 4096)  # tqdm redraws with \r: read what is there, not lines
+        if not chunk:
+            break
+        seen += chunk
+    assert b"coach:" in seen, seen[-2000:]
+    time.sleep(2.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert not out.exists()
+    assert digest(policy) == before
