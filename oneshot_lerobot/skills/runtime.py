@@ -144,8 +144,7 @@ class SkillRuntime:
                  "payload_log": self.payload_log, "effort_log": self.effort_log, "frames_seen": self.frames_seen,
                  "payload": self.payload.__dict__, "skills": self.skills, "start_args": self._start_args,
                  "last_pos": self._last_pos, "sequence": self.sequence.to_json(),
-                 "world": None if self.world is None else {"objects": self.world.objects,
-                                                           "samples": self.world._samples}}
+                 "world": None if self.world is None else self.world.get_state()}
         return copy.deepcopy(state)
 
     def set_state(self, state: dict[str, Any]) -> None:
@@ -166,7 +165,7 @@ class SkillRuntime:
         self.frames_seen, self._start_args, self._last_pos = state["frames_seen"], state["start_args"], state["last_pos"]
         self.payload.__dict__.update(state["payload"])
         if self.world is not None:
-            self.world.objects, self.world._samples = state["world"]["objects"], state["world"]["samples"]
+            self.world.set_state(state["world"])
         skills = state["skills"]
         active = skills[self.index] if 0 <= self.index < len(skills) else None
         at_start = active is not None and active.t == 0.0 and active.outcome is None and self._start_args is not None

@@ -144,6 +144,7 @@ class WorldModel:
     demo_bed_surface_m: float | None = None  # the bed's surface over the source's floor as demonstrated
     bed_surface_m: float | None = None  # ... as the camera measured it this episode (None: no depth seen)
     _surface_depths: list[np.ndarray] = field(default_factory=list)
+    _surface_measured: bool = False  # tried once an episode, from the frames before the first skill
 
     @classmethod
     def create(cls, objects_yaml, camera_dict: dict, demo_object_poses: dict[str, np.ndarray], *,
@@ -164,10 +165,22 @@ class WorldModel:
             objects[oid] = ObjectEstimate(oid, demo, demo.copy())
         return cls(estimator, objects, demo_bed_surface_m=demo_bed_surface_m)
 
+    def get_state(self) -> dict:
+        """What the next steps depend on (the runtime's saved state): the re-targeted objects, pending samples and
+        the measured surface."""
+        return {"objects": self.objects, "samples": self._samples, "bed_surface_m": self.bed_surface_m,
+                "surface_measured": self._surface_measured}
+
+    def set_state(self, state: dict) -> None:
+        self.objects, self._samples = state["objects"], state["samples"]
+        self.bed_surface_m, self._surface_measured = state["bed_surface_m"], state["surface_measured"]
+        self._surface_depths = []
+
     def reset(self) -> None:
         self._samples = {}
         self.bed_surface_m = None
         self._surface_depths = []
+        self._surface_measured = False
         for est in self.objects.values():
             est.pose = est.demo_pose.copy()
             est.seen_frames = 0
@@ -184,7 +197,7 @@ class WorldModel:
         if depth_mm is None:
             self._observe_on_plane(rgb)
             return
-        if self.bed_surface_m is None:
+        if not self._surface_measured:
             self._surface_depths.append(np.asarray(depth_mm))
         found = self.estimator.estimate(rgb, depth_mm)
         for oid, obs in found.items():
@@ -229,6 +242,7 @@ class WorldModel:
         from ..perception.quantity import QuantityError, bed_surface_height
 
         frames, self._surface_depths = self._surface_depths, []
+        self._surface_measured = True
         source = self.objects.get(SOURCE_ROLE)
         db = self.estimator.objects
         if not frames or source is None or SOURCE_ROLE not in db:
@@ -244,7 +258,7 @@ class WorldModel:
         """Re-target every seen object to the median of its observations (x, y, heading; z and tilt as demonstrated),
         then measure the bed's surface in the re-targeted source container (once an episode)."""
         self._commit_poses()
-        if self.bed_surface_m is None and self._surface_depths:
+        if not self._surface_measured and self._surface_depths:
             self._measure_surface()
 
     def _commit_poses(self) -> None:

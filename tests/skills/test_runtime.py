@@ -134,3 +134,6 @@ def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(fol
     assert rt.world.demo_bed_surface_m is not None
     assert paths[1][:, 2] - paths[0][:, 2] == pytest.approx(np.full(len(paths[0]), shifts[1] - shifts[0]), abs=1e-9)
     assert paths[1][:, :2] == pytest.approx(paths[0][:, :2], abs=1e-9)
+    again = SkillRuntime.from_folder(folder)  # a branched trial's runtime: the saved state carries the surface
+    again.set_state(rt.get_state())
+    assert again.world.bed_surface_m == measured[1] and again.world.surface_shift(limit) == shifts[1]
