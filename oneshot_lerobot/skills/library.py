@@ -64,6 +64,8 @@ class SkillGains:
     # follows: it keeps the demonstrated depth below the surface, so a fuller bed does not fill it more (the fill is
     # ~13 g per mm of depth on the twin; 270-330 balls move the surface ~+-1 mm); 0: as demonstrated
     SCOOP_SURFACE_LIMIT: float = 0.015  # m: the most the scoop's path is moved for the surface
+    SCOOP_FLOOR_CLEARANCE: float = 0.005  # m: a scoop lowered for a low bed keeps its lowest point this far above the
+    # source container's floor (or as demonstrated, where that was lower)
     UNSCOOP_TIME_SCALE: float = 4.0  # a robot pours slower than the person did: the payload starts to slide at a
     # smaller tilt and trickles off the lip (at 2.5x a 90 g payload left at once and bounced over the far wall)
     UNSCOOP_RETURN_TIME_SCALE: float = 1.5  # the emptied scoop orients back at this fraction of the person's speed
@@ -390,6 +392,17 @@ class GuardedMove(_ContactSeeking):
         return f"no contact within {self.timeout(ctx):.1f} s (felt {self.contact(ctx):.1f} N)"
 
 
+def tool_hull(db) -> np.ndarray | None:
+    """The scoop's bowl as its 8 corners in the tool frame (m; open front at +x), from the object database (None
+    where it has no scoop)."""
+    tool = next((o for o in db if o.shape == "scoop"), None)
+    if tool is None:
+        return None
+    d = tool.dimensions
+    L, W, H, w = (float(d[k]) for k in ("bowl_length", "bowl_width", "wall_height", "wall"))
+    return np.array([[x, y, z] for x in (-L / 2 - w, L / 2) for y in (-W / 2 - w, W / 2 + w) for z in (-w, H)])
+
+
 # ---------------------------------------------------------------------- force-based skills (eq. 3)
 class Scoop(Skill):
     """Drive the scoop through the bed along the demonstrated (re-targeted) path. Force-based: besides the pose it
@@ -412,9 +425,16 @@ class Scoop(Skill):
 
     def world_path(self, ctx):
         """The demonstrated path, kept at the demonstrated depth below the bed's surface the camera measured before
-        the first skill (`WorldModel.surface_shift`; unchanged where no depth was seen, e.g. under lerobot-eval)."""
+        the first skill (`WorldModel.surface_shift`; unchanged where no depth was seen, e.g. under lerobot-eval),
+        never lower than SCOOP_FLOOR_CLEARANCE above the container's floor (a thin bed)."""
         pos, quats = super().world_path(ctx)
         rise = ctx.gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(ctx.gains.SCOOP_SURFACE_LIMIT)
+        hull = tool_hull(ctx.world.estimator.objects)
+        if rise < 0 and hull is not None and self.reference in ctx.world.objects:
+            origin, rot = ctx.world.frame(self.reference)
+            lowest = min(float(p[2] + np.min(hull @ quat_to_matrix(q)[2])) for p, q in zip(pos, quats))
+            room = lowest - (float(origin[2]) + ctx.gains.SCOOP_FLOOR_CLEARANCE)
+            rise = max(rise, -max(room, 0.0))
         if rise == 0.0:
             return pos, quats
         pos = pos.copy()
@@ -495,12 +515,9 @@ class Unscoop(Skill):
         if clearance < 0 or self.reference not in db:
             return pos, quats
         dims = db[self.reference].dimensions
-        tool = next((o for o in db if o.shape == "scoop"), None)
-        if tool is None or "inner_height" not in dims:
+        hull = tool_hull(db)
+        if hull is None or "inner_height" not in dims:
             return pos, quats
-        d = tool.dimensions
-        L, W, H, w = (float(d[k]) for k in ("bowl_length", "bowl_width", "wall_height", "wall"))
-        hull = np.array([[x, y, z] for x in (-L / 2 - w, L / 2) for y in (-W / 2 - w, W / 2 + w) for z in (-w, H)])
         origin, rot = ctx.world.frame(self.reference)
         rim_z = float(origin[2] + rot[2, 2] * float(dims["inner_height"]))
         tilt = tilt_from_start(quats)

@@ -34,6 +34,8 @@ STILL_ANGULAR_SPEED = 0.2  # rad/s
 SETTLE_TIME = 0.15  # s the tool must be still before its payload reading counts
 HORIZONTAL_MARKER_COS = 0.99  # a marker whose normal is within ~8 deg of its object's z lies flat
 SOURCE_ROLE = "source"  # the object database's id of the container the medium is scooped from
+MIN_BED_SURFACE = 0.01  # m over the floor: below this (about one grain layer) the floor shows through the bed and
+# its median height is no surface to keep a depth to
 
 
 @dataclass
@@ -231,8 +233,11 @@ class WorldModel:
             self._samples.setdefault(obj.id, []).append(pose)
 
     def surface_shift(self, limit: float) -> float:
-        """How much higher (m) the bed's surface is now than when demonstrated, within +-limit (0 unmeasured)."""
+        """How much higher (m) the bed's surface is now than when demonstrated, within +-limit (0 where either is
+        unmeasured or too thin a bed to have a surface)."""
         if self.bed_surface_m is None or self.demo_bed_surface_m is None:
+            return 0.0
+        if min(self.bed_surface_m, self.demo_bed_surface_m) < MIN_BED_SURFACE:
             return 0.0
         return float(np.clip(self.bed_surface_m - self.demo_bed_surface_m, -limit, limit))
 

@@ -108,16 +108,18 @@ def test_retune_sets_tunables_by_skill_name_and_refuses_unknown_skills(folder):
 
 def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(folder):
     """More balls, a higher surface (measured from the depth frames seen before the first skill), and the scoop's
-    path moved up by that rise; nothing else of the path changes."""
+    path moved up by that rise; nothing else of the path changes. The 260-ball bed stands for the demonstration's
+    (this small policy's own demonstration had too few balls to cover the floor: no surface to keep a depth to)."""
     from oneshot_lerobot.constants import CAMERA
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
     from oneshot_lerobot.skills.library import SkillGains
     from oneshot_lerobot.skills.runtime import PERCEIVE_STEPS, SkillRuntime
+    from oneshot_lerobot.skills.world import MIN_BED_SURFACE
     from oneshot_lerobot.twin.env import make_env
 
     limit = SkillGains().SCOOP_SURFACE_LIMIT
-    measured, shifts, paths = [], [], []
-    for n_balls in (150, 300):
+    runtimes = []
+    for n_balls in (260, 320):  # about the eval suite's range of ball counts (270-330)
         env = make_env(nominal_twin(folder).replace(n_balls=n_balls), obs_type="pixels_agent_pos")
         try:
             obs, _ = env.reset(seed=0)
@@ -126,14 +128,20 @@ def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(fol
                 obs, *_ = env.step(rt.act(obs["agent_pos"], obs["pixels"][CAMERA], obs["depth"][CAMERA]))
         finally:
             env.close()
-        measured.append(rt.world.bed_surface_m)
-        shifts.append(rt.world.surface_shift(limit))
+        runtimes.append(rt)
+    measured = [rt.world.bed_surface_m for rt in runtimes]
+    assert None not in measured and measured[1] - measured[0] > 0.002  # 60 more balls: millimetres higher
+    thin = runtimes[0].world.demo_bed_surface_m
+    assert thin is not None and thin < MIN_BED_SURFACE and runtimes[1].world.surface_shift(limit) == 0.0
+    paths = []
+    for rt in runtimes:
+        rt.world.demo_bed_surface_m = measured[0]
         scoop = next(s for s in rt.skills if s.name == "scoop")
         paths.append(scoop.world_path(rt.ctx)[0])
-    assert None not in measured and measured[1] - measured[0] > 0.003  # 150 more balls: millimetres higher
-    assert rt.world.demo_bed_surface_m is not None
-    assert paths[1][:, 2] - paths[0][:, 2] == pytest.approx(np.full(len(paths[0]), shifts[1] - shifts[0]), abs=1e-9)
+    rise = runtimes[1].world.surface_shift(limit)
+    assert rise == pytest.approx(min(measured[1] - measured[0], limit))
+    assert paths[1][:, 2] - paths[0][:, 2] == pytest.approx(np.full(len(paths[0]), rise), abs=1e-9)
     assert paths[1][:, :2] == pytest.approx(paths[0][:, :2], abs=1e-9)
     again = SkillRuntime.from_folder(folder)  # a branched trial's runtime: the saved state carries the surface
-    again.set_state(rt.get_state())
-    assert again.world.bed_surface_m == measured[1] and again.world.surface_shift(limit) == shifts[1]
+    again.set_state(runtimes[1].get_state())
+    assert again.world.bed_surface_m == measured[1]
