@@ -120,8 +120,14 @@ def _process_worker(fn, init, inbox, outbox) -> None:  # pragma: no cover - runs
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     if init is not None:
         init()
+    parent = os.getppid()
     while True:
-        item = inbox.get()
+        try:
+            item = inbox.get(timeout=POLL_S)
+        except queue.Empty:
+            if os.getppid() != parent:  # the driver died without stopping us (killed): nobody waits for results
+                return
+            continue
         if item is None:
             return
         index, job = item

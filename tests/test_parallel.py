@@ -23,7 +23,8 @@ class Square:
 
 def square(job: Square) -> int:
     if job.marker_dir:
-        open(os.path.join(job.marker_dir, f"started_{job.n}"), "w").close()
+        with open(os.path.join(job.marker_dir, f"started_{job.n}"), "w") as f:
+            f.write(str(os.getpid()))
     time.sleep(job.sleep_s)
     if job.crash:
         os._exit(3)  # a worker that dies without a word (a segfault would look the same)
@@ -75,3 +76,39 @@ def test_bad_runner_settings_are_one_line():
 def test_jobs_must_be_dataclasses():
     with pytest.raises(TypeError, match="dataclasses"):
         run_jobs(square, [(1, 2)], progress=False)
+
+
+def _alive(pid: int) -> bool:
+    """A process that runs (a zombie waiting for a reaper counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_workers_of_a_killed_driver_exit_on_their_own(tmp_path):
+    """A driver killed outright (SIGKILL: no Ctrl-C handling, no cleanup) must not leave its worker processes
+    running: they notice they were orphaned and exit once their job is done."""
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO_ROOT
+
+    code = ("from tests.test_parallel import Square, square\n"
+            "from oneshot_lerobot.parallel import RunnerConfig, run_jobs\n"
+            f"run_jobs(square, [Square(n, sleep_s=0.5, marker_dir={str(tmp_path)!r}) for n in range(40)], "
+            "RunnerConfig('process', 2), progress=False)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO_ROOT)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(tmp_path.glob("started_*"))) < 2:
+        time.sleep(0.1)
+    pids = {int(p.read_text() or 0) for p in tmp_path.glob("started_*")} - {0}
+    assert len(pids) == 2, "the two workers never started"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.2)
+    assert not any(_alive(p) for p in pids), "a worker outlived its killed driver"
