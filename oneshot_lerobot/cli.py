@@ -22,7 +22,7 @@ DEMO_EVAL_VIDEOS = 2
 MIN_CALIBRATION_DRAGS = 5  # one more than the constants of the larger RFT fit
 DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
 DEMO_COACH_GOAL_G = 100.0  # the paper's coaching goal ("unscoop 100 g")
-DEMO_COACH_SCOOP_TRIALS = 8  # the scoop on z first: what it carries sets what the pour can deliver
+DEMO_COACH_SCOOP_TRIALS = 12  # the scoop on z first: what it carries sets what the pour can deliver
 DEMO_COACH_POUR_TRIALS = 6  # then the paper's input, the unscoop on pitch down
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
@@ -484,9 +484,9 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
     direction = "down" if delivered_g < DEMO_COACH_GOAL_G else "up"
     scooped = out_dir / "policy_coached_scoop"
     coached = out_dir / "policy_coached"
-    # the scoop's depth with the model-based bandit (its fill rises with depth: the arms' order pays), the pour
-    # with the paper's epsilon-greedy
-    inputs = ((scooped, CoachInput(goal_kg, "scoop", "z", direction), "model", DEMO_COACH_SCOOP_TRIALS, tuned),
+    # both with the paper's epsilon-greedy (benchmarks/coaching.py: on the scoop's depth it met 100 g where the
+    # model-based one overshot)
+    inputs = ((scooped, CoachInput(goal_kg, "scoop", "z", direction), "epsilon", DEMO_COACH_SCOOP_TRIALS, tuned),
               (coached, CoachInput(goal_kg, "unscoop", "pitch", "down"), "epsilon", DEMO_COACH_POUR_TRIALS, scooped))
     for out, request, method, trials, source in inputs:
         print(f"\n[7/{steps}] coaching {source.name} to deliver {DEMO_COACH_GOAL_G:g} g: {request.skill} on "
