@@ -9,10 +9,12 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
   a far one.
 - `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
   (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
-- `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more). An isotonic fit of delivered
-  grams against the arm (scikit-learn; rising or falling as a line through the data says) predicts every arm; the next arm is the one
-  predicted nearest the goal, stepping beyond the tried range while every trial fell short (or overshot), and a
-  random neighbour with the decaying epsilon. Its expected reward per arm is the reward of that prediction.
+- `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more).
+  While every trial fell short (or overshot) it steps beyond the tried range; once the goal is bracketed, an
+  isotonic fit of delivered grams against the arm (scikit-learn; rising or falling as a line through the data says)
+  picks the untried arm inside the bracket predicted nearest the goal, and it replays an arm that met the goal; a
+  random neighbour with the decaying epsilon. Its answer is the tried arm whose deliveries came nearest the goal;
+  its expected reward per arm (the plot) is the reward of the fit's prediction.
 
 Both are pure functions of the trial records (`replay`), so the values are rebuilt offline from a rollouts dataset.
 """
@@ -131,24 +133,30 @@ class CoachBandit:
         """The isotonic fit's delivered quantity at every arm (None before any trial)."""
         if not self.records:
             return None
-        x = np.array([self.arms[r.arm] for r in self.records])
+        x = np.array([r.arm for r in self.records], dtype=float)
         y = np.array([r.delivered_kg for r in self.records])
         if len(set(x.tolist())) < 2:
             return np.full(len(self.arms), float(np.mean(y)))
         from sklearn.isotonic import IsotonicRegression
 
         fit = IsotonicRegression(increasing=self._order() > 0, out_of_bounds="clip").fit(x, y)
-        return fit.predict(np.array(self.arms))
+        return fit.predict(np.arange(len(self.arms), dtype=float))
+
+    def tried_means_kg(self) -> np.ndarray:
+        """The mean delivered quantity (F/T) per arm; NaN where untried."""
+        sums = np.zeros(len(self.arms))
+        for r in self.records:
+            sums[r.arm] += r.delivered_kg
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.counts > 0, sums / np.maximum(self.counts, 1), np.nan)
 
     def greedy(self) -> int:
         values = self.values
         best = np.flatnonzero(values == values.max())
         if self.method == "model" and self.records:
-            # the arm predicted nearest the goal, among those within the tried range (beyond it the fit is flat)
-            predicted = self.predicted_kg()
-            tried = [r.arm for r in self.records]
-            inside = np.arange(min(tried), max(tried) + 1)
-            return int(inside[np.argmin(np.abs(predicted[inside] - self.goal_kg))])
+            # the answer is what was seen: the tried arm whose deliveries came nearest the goal (the fit only
+            # steers the search; on a granular, noisy fill it can promise what no arm delivers)
+            return int(np.nanargmin(np.abs(self.tried_means_kg() - self.goal_kg)))
         if self.method == "epsilon" and self.counts.any():
             # the answer is a tried arm: an untried one's 0 only makes the search try it
             tried_values = np.where(self.counts > 0, values, -np.inf)
@@ -191,17 +199,26 @@ class CoachBandit:
             step = max(1, len(self.arms) // 6)
             choice = int(np.clip(edge + (step if more else -step), 0, len(self.arms) - 1))
         else:
-            choice = self.greedy()
+            best = self.greedy()
+            inside = np.arange(tried[0], tried[-1] + 1)
+            untried = inside[self.counts[inside] == 0]
+            if abs(self.tried_means_kg()[best] - self.goal_kg) <= self.settings.tolerance_kg or not len(untried):
+                choice = best  # it met the goal (or nothing inside the bracket is left to try): play it
+            else:  # bracketed: the untried arm inside the bracket the monotone fit puts nearest the goal
+                predicted = self.predicted_kg()
+                choice = int(untried[np.argmin(np.abs(predicted[untried] - self.goal_kg))])
         if explore:
             choice = int(np.clip(choice + self.rng.choice([-1, 1]), 0, len(self.arms) - 1))
         return choice
 
     def _order(self) -> float:
-        """+1 where a larger arm delivers more (the default: more tilt pours more), -1 where the data say less."""
-        x = np.array([self.arms[r.arm] for r in self.records])
+        """+1 where an arm further along the coached direction (a higher index: arms go outwards from the
+        demonstrated pose) delivers more (the default: more tilt pours more, a deeper scoop carries more), -1 where
+        the data say less (e.g. a scoop coached up)."""
+        x = np.array([r.arm for r in self.records], dtype=float)
         y = np.array([r.delivered_kg for r in self.records])
         if len(set(x.tolist())) < 2:
-            return 1.0 if self.arms[-1] > self.arms[0] else -1.0
+            return 1.0
         slope = float(np.polyfit(x, y, 1)[0])
         return 1.0 if slope >= 0 else -1.0
 

@@ -109,3 +109,56 @@ def test_simulate_plays_the_same_loop_as_choosing_and_updating_by_hand(method):
     assert truths == [r.delivered_kg for r in by_hand.records]
     assert np.allclose(played[0].values, by_hand.values)
     assert [r.arm for r in played[1].records] != [r.arm for r in by_hand.records]  # its own goal, its own arms
+
+
+BALL_KG = 0.0041
+
+
+def _granular_fill(arm_value: float) -> float:
+    """A scoop's fill against its coached rise (m) as the twin showed it: ~13 g less per mm, whole balls, and a
+    ball more or less here and there (not monotone)."""
+    mm = 1000 * arm_value
+    jitter = (-1, 0, 1, 0, 1, -1, 0, 0, 1, -1)[int(round(2 * mm)) % 10]
+    return BALL_KG * max(0, round(27 - 3.2 * mm) + jitter)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_models_answer_is_a_tried_arm_that_met_the_goal_on_a_granular_noisy_fill(seed):
+    arms = coach_arms("z", "up")
+    goal = 0.035
+    assert any(abs(_granular_fill(a) - goal) <= BanditSettings().tolerance_kg for a in arms)
+    bandit = CoachBandit(arms, goal, "model", seed=seed)
+    for t in range(12):
+        arm = bandit.choose(t)
+        bandit.update(CoachTrial(t, arm, _granular_fill(arms[arm])))
+    answer = bandit.greedy()
+    assert bandit.counts[answer] > 0  # what it answers, it has seen
+    assert abs(_granular_fill(arms[answer]) - goal) <= BanditSettings().tolerance_kg
+    assert bandit.counts[answer] >= 3  # once met, it plays it (but for the decaying exploration)
+
+
+# grams the scoop carried against how far it was coached down (mm), on one bed of make demo's self-evaluated policy
+# (0.5 and 4-7.5 mm measured on the twin, 1-3.5 mm in between interpolated): a steep rise, then a noisy plateau
+DEEPER_SCOOP_G = {0.5: 57, 1: 70, 1.5: 82, 2: 94, 2.5: 102, 3: 115, 3.5: 123, 4: 131, 4.5: 119, 5: 111, 5.5: 127,
+                  6: 131, 6.5: 119, 7: 127, 7.5: 143}
+
+
+def _deeper_scoop(arm_value: float) -> float:
+    mm = round(-2000 * arm_value) / 2
+    return DEEPER_SCOOP_G.get(mm, 143 + 3 * (mm - 7.5)) / 1000
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_model_meets_a_goal_on_arms_that_go_the_negative_way(seed):
+    """Arms coached down are negative offsets: the model's order is along the arms (outwards from the demonstrated
+    pose), not their signed values, so from the middle arm's overshoot it steps back towards the shallower arms."""
+    arms = coach_arms("z", "down")
+    bandit = CoachBandit(arms, 0.100, "model", seed=seed)
+    greedy, truths = [], []
+    for t in range(12):
+        arm = bandit.choose(t)
+        bandit.update(CoachTrial(t, arm, _deeper_scoop(arms[arm])))
+        greedy.append(bandit.greedy())
+        truths.append(_deeper_scoop(arms[arm]))
+    assert abs(_deeper_scoop(arms[bandit.greedy()]) - 0.100) <= BanditSettings().tolerance_kg
+    assert converged_trial(bandit.records, truths, 0.100, greedy) is not None
