@@ -21,7 +21,7 @@ Figures, each beside its goal:
 The F/T delivered error is benchmarks/ft_delivered.py's.
 
 Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
-      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20]
+      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--bandit-only]
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def within(eval_info: dict, goal_kg: float) -> float:
 class ArmTable:
     """The outcome of every (bed, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg)."""
 
-    def __init__(self, folder: Path, suite, workers: int) -> None:
+    def __init__(self, folder: Path, suite, workers: int, cache: Path | None = None) -> None:
         from oneshot_lerobot.evaluation.coaching import coached_skill_index
         from oneshot_lerobot.evaluation.evaluator import nominal_twin
         from oneshot_lerobot.parallel import RunnerConfig
@@ -75,6 +75,17 @@ class ArmTable:
         self.uncoached: dict[int, tuple[float, float, float]] = {}
         self.outcomes: dict[tuple[int, float], tuple[float, float, float]] = {}
         self.trials_run = 0
+        self.cache = cache  # a JSON of the outcomes so far: a re-run (e.g. another method) replays them
+        if cache is not None and cache.is_file():
+            saved = json.loads(cache.read_text())
+            self.uncoached = {int(k): tuple(v) for k, v in saved["uncoached"].items()}
+            self.outcomes = {(int(b), float(a)): tuple(v) for b, a, *v in saved["outcomes"]}
+
+    def save(self) -> None:
+        if self.cache is not None:
+            self.cache.parent.mkdir(parents=True, exist_ok=True)
+            self.cache.write_text(json.dumps({"uncoached": {str(k): v for k, v in self.uncoached.items()},
+                                              "outcomes": [[b, a, *v] for (b, a), v in self.outcomes.items()]}))
 
     def _job(self, bed: int, value: float, capture: bool = False):
         from oneshot_lerobot.evaluation.coaching import trial_job
@@ -96,14 +107,23 @@ class ArmTable:
             self.branches[bed] = result.captured
             self.uncoached[bed] = self._outcome(result)
             self.trials_run += 1
+        self.save()
+
+    def _branch(self, bed: int) -> None:
+        if bed not in self.branches:
+            self.capture([bed])
 
     def get(self, keys: list[tuple[int, float]]) -> list[tuple[float, float, float]]:
         from oneshot_lerobot.evaluation.trials import run_trials
 
         todo = sorted({k for k in keys if k not in self.outcomes})
+        for bed in sorted({b for b, _ in todo}):
+            self._branch(bed)
         for key, result in zip(todo, run_trials([self._job(*k) for k in todo], self.runner)):
             self.outcomes[key] = self._outcome(result)
             self.trials_run += 1
+        if todo:
+            self.save()
         return [self.outcomes[k] for k in keys]
 
 
@@ -126,6 +146,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
     ap.add_argument("--out", default=str(REPO / "out" / "bench_coaching"))
+    ap.add_argument("--bandit-only", action="store_true",
+                    help="trials to converge only (no real coaching run, no evaluations); outcomes are kept in "
+                         "OUT/<seed>/arm_table.json and replayed by the next run")
     args = ap.parse_args()
     out = Path(args.out)
     suite = load_suite()
@@ -142,9 +165,9 @@ def main() -> int:
             print(f"demo seed {seed}: no self-evaluated policy at {policy}: run benchmarks/selfeval.py --seeds "
                   f"{seed} first")
             return 2
-        table = ArmTable(policy, suite, args.workers)
+        table = ArmTable(policy, suite, args.workers, out / str(seed) / "arm_table.json")
         beds = [coach_seed(cs) for cs in args.coach_seeds]
-        table.capture(beds)
+        table.capture([b for b in beds if b not in table.uncoached])
         bandits, tags = [], []
         for cs, bed in zip(args.coach_seeds, beds):
             for goal in goals:
@@ -173,6 +196,9 @@ def main() -> int:
                   f"answer z {1000 * arms[bandit.greedy()]:+.1f} mm "
                   + (f"delivering {1000 * tried[1]:.1f} g" if tried else "(predicted, not tried)")
                   + f" (uncoached {1000 * table.uncoached[bed][1]:.1f} g)")
+        if args.bandit_only:
+            print(f"demo seed {seed}: {table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
+            continue
         # one real `oneshot coach` run: it must see the memoised outcomes
         lo, hi = goals[0], goals[-2]
         first = out / str(seed) / "coached_lo"
