@@ -663,7 +663,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "qtables/coach_<skill>_<axis>.{npz,json}, coach/rollouts (a LeRobot dataset, one "
                                    "episode per trial), coach/rewards.png (expected reward per arm), "
                                    "coach/delivered.png, coach_report.json and coach_answers.json (coach the result "
-                                   "at more goals; `oneshot eval --goal-g` interpolates between them).")
+                                   "at more goals; `oneshot eval --goal-g` interpolates between them). On the twin "
+                                   "the pour (unscoop, pitch) delivers all the scoop carries or nothing: coach a goal "
+                                   "below or above that on the scoop's depth (--skill scoop --axis z --direction "
+                                   "up|down).")
     p.add_argument("--policy", default=None, help="policy folder to coach (e.g. the self-evaluated one)")
     p.add_argument("--out", default=None, help="new policy folder for the coached policy")
     p.add_argument("--goal-g", type=float, default=None, help="grams to transfer (e.g. 25)")
