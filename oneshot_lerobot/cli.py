@@ -484,9 +484,9 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
     direction = "down" if delivered_g < DEMO_COACH_GOAL_G else "up"
     scooped = out_dir / "policy_coached_scoop"
     coached = out_dir / "policy_coached"
-    # both with the paper's epsilon-greedy (benchmarks/coaching.py: on the scoop's depth it met 100 g where the
-    # model-based one overshot)
-    inputs = ((scooped, CoachInput(goal_kg, "scoop", "z", direction), "epsilon", DEMO_COACH_SCOOP_TRIALS, tuned),
+    # the scoop's depth with the model-based bandit (benchmarks/coaching.py, demo seed 0: it met 100 g on 3 of 3
+    # beds within 10 trials, epsilon-greedy on 2), the pour with the paper's epsilon-greedy
+    inputs = ((scooped, CoachInput(goal_kg, "scoop", "z", direction), "model", DEMO_COACH_SCOOP_TRIALS, tuned),
               (coached, CoachInput(goal_kg, "unscoop", "pitch", "down"), "epsilon", DEMO_COACH_POUR_TRIALS, scooped))
     for out, request, method, trials, source in inputs:
         print(f"\n[7/{steps}] coaching {source.name} to deliver {DEMO_COACH_GOAL_G:g} g: {request.skill} on "
