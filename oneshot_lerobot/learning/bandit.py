@@ -151,12 +151,12 @@ class CoachBandit:
             return np.where(self.counts > 0, sums / np.maximum(self.counts, 1), np.nan)
 
     def greedy(self) -> int:
-        values = self.values
-        best = np.flatnonzero(values == values.max())
         if self.method == "model" and self.records:
             # the answer is what was seen: the tried arm whose deliveries came nearest the goal (the fit only
             # steers the search; on a granular, noisy fill it can promise what no arm delivers)
             return int(np.nanargmin(np.abs(self.tried_means_kg() - self.goal_kg)))
+        values = self.values
+        best = np.flatnonzero(values == values.max())
         if self.method == "epsilon" and self.counts.any():
             # the answer is a tried arm: an untried one's 0 only makes the search try it
             tried_values = np.where(self.counts > 0, values, -np.inf)

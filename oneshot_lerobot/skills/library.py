@@ -403,6 +403,11 @@ def tool_hull(db) -> np.ndarray | None:
     return np.array([[x, y, z] for x in (-L / 2 - w, L / 2) for y in (-W / 2 - w, W / 2 + w) for z in (-w, H)])
 
 
+def hull_bottom(hull: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> float:
+    """The height (m, world z) of the scoop's lowest corner with the tool at `pos`, `quat` (w x y z)."""
+    return float(pos[2] + np.min(hull @ quat_to_matrix(quat)[2]))
+
+
 # ---------------------------------------------------------------------- force-based skills (eq. 3)
 class Scoop(Skill):
     """Drive the scoop through the bed along the demonstrated (re-targeted) path. Force-based: besides the pose it
@@ -432,7 +437,7 @@ class Scoop(Skill):
         hull = tool_hull(ctx.world.estimator.objects)
         if rise < 0 and hull is not None and self.reference in ctx.world.objects:
             origin, rot = ctx.world.frame(self.reference)
-            lowest = min(float(p[2] + np.min(hull @ quat_to_matrix(q)[2])) for p, q in zip(pos, quats))
+            lowest = min(hull_bottom(hull, p, q) for p, q in zip(pos, quats))
             room = lowest - (float(origin[2]) + ctx.gains.SCOOP_FLOOR_CLEARANCE)
             rise = max(rise, -max(room, 0.0))
         if rise == 0.0:
@@ -522,7 +527,7 @@ class Unscoop(Skill):
         rim_z = float(origin[2] + rot[2, 2] * float(dims["inner_height"]))
         tilt = tilt_from_start(quats)
         k = int(np.argmax(tilt))
-        lowest = float(pos[k, 2] + np.min(hull @ quat_to_matrix(quats[k])[2]))
+        lowest = hull_bottom(hull, pos[k], quats[k])
         drop = lowest - (rim_z + clearance)
         if drop <= 0 or tilt[k] <= 0:
             return pos, quats

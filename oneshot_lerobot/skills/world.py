@@ -19,6 +19,7 @@ import numpy as np
 from ..geometry import (
     kabsch,
     pose_from_xyzw,
+    pose_to_xyzw,
     pose_xyzw_from_matrix,
     quat_mul,
     quat_to_matrix,
@@ -252,8 +253,7 @@ class WorldModel:
         db = self.estimator.objects
         if not frames or source is None or SOURCE_ROLE not in db:
             return
-        pose = source.pose
-        xyzw = np.concatenate([pose[:3], pose[4:], pose[3:4]])[None, :]
+        xyzw = pose_to_xyzw(source.pose[:3], source.pose[3:])[None, :]
         try:
             self.bed_surface_m = bed_surface_height(frames, self.estimator.camera, xyzw, db[SOURCE_ROLE].dimensions)
         except QuantityError:
