@@ -26,7 +26,8 @@ DEMO_COACH_SCOOP_TRIALS = 12  # the scoop on z first: what it carries sets what 
 DEMO_COACH_POUR_TRIALS = 6  # then the paper's input, the unscoop on pitch down
 # Verbs that never need the hub: they run with HF_HUB_OFFLINE=1 (LeRobot would otherwise ask the hub about a local
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
-OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "coach", "rft-calibrate", "demo")
+OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "coach", "rft-calibrate", "demo",
+                 "replay")
 COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials")
 
 
@@ -183,7 +184,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
     result = learn(Path(args.dataset), Path(args.out), episode=args.episode, objects=args.objects, poses=args.poses,
-                   overwrite=args.overwrite)
+                   overwrite=args.overwrite, bc_dataset=Path(args.bc_dataset) if args.bc_dataset else None)
     print("\n".join(result.lines()))
     return 0
 
@@ -215,6 +216,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
     result = evaluate(policy, Path(args.out), suite=_eval_suite(args), mode=args.mode,
                       workers=args.workers, backend=args.backend, ray_address=args.ray_address, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
                       progress=not args.quiet, rollouts=not args.no_rollouts)
+    print("\n".join(result.lines()))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .evaluation.replay import replay
+    from .parallel import RunnerConfig
+
+    chosen = [x for x in (args.episode is not None, args.episodes is not None, args.all) if x]
+    if len(chosen) > 1:
+        raise UserError("--episode, --episodes and --all: give one of them")
+    spec = None if args.all else (str(args.episode) if args.episode is not None else (args.episodes or "0"))
+    runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+    result = replay(Path(args.dataset), Path(args.out), episodes=spec, video=args.video, runner=runner,
+                    overwrite=args.overwrite, progress=not args.quiet)
     print("\n".join(result.lines()))
     return 0
 
@@ -590,7 +606,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--objects", default=None, help="object database YAML (default datasets/objects/twin_cell.yaml)")
     p.add_argument("--poses", choices=("perception", "ground_truth"), default="perception",
                    help="where poses come from: RGB-D perception (default) or the twin's ground truth (to compare)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing policy folder")
+    p.add_argument("--bc-dataset", default=None, metavar="DIR",
+                   help="also write the demonstration as a behaviour-cloning LeRobot dataset at DIR: observation.state "
+                        "(the tracked tool pose), action (the next pose as the twin's 13-D action), skill.index, "
+                        "segment.index and pik per frame, the RGB video (default: not written)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing policy folder (and --bc-dataset)")
     p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser("eval", help="evaluate a policy on randomized twin episodes: eval_info.json, videos, plots",
@@ -622,6 +642,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("replay", help="re-run a dataset's episodes on the twin from the dataset alone; divergence report",
+                       description="Re-execute episodes of a dataset this project wrote on the twin, from the dataset "
+                                   "alone. A rollout episode (eval, self-eval, coaching): the twin is rebuilt from the "
+                                   "dataset's metadata (seed, ball count, twin config) and the recorded actions are "
+                                   "sent open loop; the report compares, frame by frame, the TCP pose, joints and "
+                                   "wrench recorded vs replayed, the masses, and the first frame where they part "
+                                   "(exactly zero on the machine that wrote it). A demonstration dataset: the arm "
+                                   "replays the tool trajectory the camera tracked, and the report says where and by "
+                                   "how much it could not follow the person. Writes replay_report.json and "
+                                   "replay.png (and with --video recorded | replayed mp4s).")
+    p.add_argument("--dataset", required=True, help="dataset root (e.g. out/demo/eval/rollouts or out/demo/dataset)")
+    p.add_argument("--out", required=True, help="folder to create for the report")
+    g = p.add_argument_group("which episodes (default: episode 0)")
+    g.add_argument("--episode", type=int, default=None, metavar="K", help="one episode")
+    g.add_argument("--episodes", default=None, metavar="K1,K2", help="several episodes, comma-separated")
+    g.add_argument("--all", action="store_true", help="every episode of the dataset")
+    p.add_argument("--video", action="store_true", help="write recorded | replayed side by side as mp4")
+    _add_runner_options(p, what="episodes", default_workers="1")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
 
     from .evaluation.selfeval import DEFAULT_TRIALS
     from .learning.qlearning import BOOTSTRAPS

@@ -31,6 +31,7 @@ ACTION_NAMES = TCP_POSE_NAMES + ("force.x", "force.y", "force.z", "torque.x", "t
 STATE_DIM = len(STATE_NAMES)  # 20
 ACTION_DIM = len(ACTION_NAMES)  # 13
 POSE_XYZW_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")  # a pose as ROS and the datasets' pose columns store it
+TOOL_POSE_NAMES = ("tool.x", "tool.y", "tool.z", "tool.qw", "tool.qx", "tool.qy", "tool.qz")  # the tracked tool, world
 
 # ---------------------------------------------------------------- feature keys (LeRobot's names)
 OBS_STATE = "observation.state"
@@ -41,6 +42,8 @@ REWARD = "next.reward"
 DONE = "next.done"
 SUCCESS = "next.success"
 SKILL_INDEX = "skill.index"  # the active skill per frame of a rollout (index into the episode's vocabulary)
+SEGMENT_INDEX = "segment.index"  # the demonstration segment a frame lies in (position in the skill sequence)
+PIK = "pik"  # a frame that is a physical interaction keypoint (a segment boundary) of the demonstration
 GROUND_TRUTH_PREFIX = "ground_truth."  # the twin's ground truth in a dataset: never a policy input
 
 
@@ -65,6 +68,9 @@ POLICY_MODES = ("skills", "replay")  # the skill runtime (paper section III), or
 CONVERSION_FILE = "meta/conversion.json"  # provenance of a converted dataset (recipe, bags, alignment, camera)
 RECIPE_COPY_FILE = "meta/recipe.yaml"  # the recipe a dataset was converted with
 EVAL_META_FILE = "meta/eval.json"  # how a rollout dataset was produced (policy, suite, twin, per-episode meta)
+BC_META_FILE = "meta/demonstration.json"  # what a behaviour-cloning dataset of a demo was derived from (`learn`)
+SELFEVAL_META_FILE = "meta/selfeval.json"  # a self-evaluation trial dataset's learner records and twin
+COACH_META_FILE = "meta/coach.json"  # a coaching trial dataset's bandit records and twin
 DATASET_CARD_FILE = "README.md"  # the dataset card, as LeRobot's push_to_hub writes it
 DEFAULT_TASK = "scoop steel balls from the source container into the target container"
 

@@ -4,6 +4,11 @@ Stages: poses of the tool and the objects (RGB-D perception, or the dataset's gr
 contact features -> PIKs -> segments -> skill classes -> the sequence Pi, written with the tracked poses, the
 trained classifier and a timeline plot. The folder is written to a temporary sibling and renamed at the end, so a
 failure leaves no policy folder behind.
+
+With `bc_dataset`, the demonstration is also written as a behaviour-cloning LeRobot dataset (`bc_dataset.py`: the
+tracked tool pose as `observation.state`, the next pose as the twin's `action`, the learned segments per frame), from
+the finished policy folder, before that folder is renamed into place: a failure while writing either leaves
+neither behind.
 """
 
 from __future__ import annotations
@@ -95,6 +100,7 @@ class LearnResult:
     skills: list[str]
     truth: list[str] | None
     report: dict
+    bc_dataset: Path | None = None
 
     def lines(self) -> list[str]:
         out = [f"policy folder: {self.out}", "skill sequence (inferred):    " + " -> ".join(self.skills)]
@@ -116,17 +122,30 @@ class LearnResult:
                 line += f" (the dataset's ground truth: {1000 * r['carried_truth_kg']:.1f} g)"
             out.append(line)
         out.append(f"timeline plot: {self.out / pf.TIMELINE_FILE}")
+        if self.bc_dataset is not None:
+            bc = r["bc_dataset"]
+            out.append(f"behaviour-cloning dataset: {self.bc_dataset} ({bc['frames']} frames at {bc['fps']} fps, "
+                       f"written in {bc['seconds']:.1f} s)")
         return out
 
 
 def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = None, poses: str = "perception",
-          overwrite: bool = False, progress: bool = True) -> LearnResult:
+          overwrite: bool = False, progress: bool = True, bc_dataset: Path | None = None) -> LearnResult:
     from .pik.classifier import SkillClassifier
     from .pik.infer import PHASE_TO_SKILL, boundary_errors, frame_f1, infer_skills
 
     t0 = time.perf_counter()
     out = Path(out)
     refuse_existing(out, overwrite=overwrite, what="policy folder")
+    if bc_dataset is not None:
+        from .bc_dataset import OUTPUT_WHAT
+
+        bc_dataset = Path(bc_dataset)
+        bc_path, policy_path = bc_dataset.resolve(), out.resolve()
+        if bc_path == policy_path or policy_path in bc_path.parents or bc_path in policy_path.parents:
+            raise LearnError(f"--bc-dataset {bc_dataset} and the policy folder {out} overlap: choose paths side by "
+                             "side (e.g. out/policy and out/policy_bc)")
+        refuse_existing(bc_dataset, overwrite=overwrite, what=OUTPUT_WHAT)  # before minutes of perception
     if poses not in POSE_SOURCES:
         raise LearnError(f"poses={poses!r}: choose one of {', '.join(POSE_SOURCES)}")
     ep = load_episode(Path(dataset), episode)
@@ -197,13 +216,24 @@ def learn(dataset: Path, out: Path, *, episode: int = 0, objects: Path | None = 
         if tracked is not None and hasattr(tracked, "save"):
             tracked.save(staging / pf.TRACKING_DIR)
         report["seconds"] = round(time.perf_counter() - t0, 2)
-        (staging / pf.LEARN_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default_lenient))
+        _write_report(staging, report)
         from .pik.timeline import plot_timeline
 
         plot_timeline(staging / pf.TIMELINE_FILE, inference, ep, truth_frames=[PHASE_TO_SKILL.get(p, p) for p in phases]
                       if phases else None)
         _write_lerobot_files(staging)
-    return LearnResult(out, inference.skills, truth, report)
+        if bc_dataset is not None:
+            from .bc_dataset import write_bc_dataset
+
+            bc = write_bc_dataset(staging, Path(dataset), bc_dataset, episode=episode, overwrite=overwrite,
+                                  policy_label=out)
+            report["bc_dataset"] = bc.summary()
+            _write_report(staging, report)
+    return LearnResult(out, inference.skills, truth, report, bc_dataset)
+
+
+def _write_report(folder: Path, report: dict) -> None:
+    (folder / pf.LEARN_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default_lenient))
 
 
 def demo_goal(dataset: Path, episode: int, camera, db, containers: dict[str, np.ndarray]) -> dict[str, Any]:

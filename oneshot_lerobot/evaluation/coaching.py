@@ -32,6 +32,7 @@ import numpy as np
 
 from .. import __version__
 from .._util import json_default
+from ..constants import COACH_META_FILE
 from ..learning.bandit import (
     BANDIT_FORMAT,
     BanditSettings,
@@ -46,10 +47,10 @@ from ..learning.bandit import (
 from ..outputs import atomic_output, refuse_existing
 from ..parallel import RunnerConfig
 from ..policies.oneshot import policy_folder as pf
+from .replay import REPLAY_META_KEY, replay_meta
 from .suite import EvalSuite, load_suite
 
 DEFAULT_COACH_TRIALS = 12
-COACH_META_FILE = "meta/coach.json"
 ROLLOUTS_DIR = f"{pf.COACH_DIR}/rollouts"
 PLOTS = {"rewards": "rewards.png", "delivered": "delivered.png"}
 COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and self-evaluation (500 000 + ...)
@@ -196,7 +197,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     greedy_history: list[int] = []
     value_history: list[list[float]] = []
     truths: list[float] = []
-    branch = None
+    branch = capture_trial = None
     bar = tqdm(total=trials, desc="coach", unit="trial", disable=not progress, dynamic_ncols=True)
     try:
         for t in range(trials):
@@ -205,7 +206,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
             first = not full_trials and branch is None  # runs from the start, saves the twin before the skill
             (result,) = run_trials([job(t, value, branch=branch, capture=first)], runner)
             if first:
-                branch = result.captured
+                branch, capture_trial = result.captured, t
                 if branch is None:
                     raise CoachingError(f"the trial never reached the {request.skill} (skill {index}): nothing to "
                                         "branch from; its skills: " + ", ".join(
@@ -221,6 +222,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                    "reached": abs(delivered - request.goal_kg) <= settings.tolerance_kg,
                    "truth_delivered_kg": truth, "truth_spilled_kg": float(result.masses.get("spilled", 0.0)),
                    "seed": result.seed, "n_balls": result.n_balls, "branched": result.branched,
+                   "first_step": result.first_step, "branched_from": capture_trial if result.branched else None,
                    "greedy_after": greedy_history[-1], "steps": result.steps, "wall_s": round(result.wall_s, 2)}
             rows.append(row)
             traces.append(result.trace or [])
@@ -267,7 +269,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
                 "input": request.to_json(), "goal_kg": request.goal_kg, "method": method, "seed": seed,
                 "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
-                "trials": rows}
+                "trials": rows,
+                REPLAY_META_KEY: replay_meta(twin, container_shift_m=suite.container_shift_m,
+                                             max_steps=suite.max_episode_steps)}
         from .selfeval import write_rollouts
 
         write_rollouts(staging / ROLLOUTS_DIR, traces, rows, meta, sequence.names, meta_file=COACH_META_FILE,

@@ -106,6 +106,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     import functools
 
     from .. import __version__
+    from .replay import REPLAY_META_KEY, replay_meta
     from .report import EVAL_INFO_FILE, PLOT_FILE, eval_info, plot_metrics
     from .rollout_dataset import EVAL_META_FILE, NO_SKILL, merge_rollouts, skill_vocabulary
     from .runner import EvalSetup, load_oneshot_policy, plan_episodes, quiet_libraries, run_episodes
@@ -180,6 +181,8 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
             "skill_vocabulary": list(vocab),
             "no_skill_index": NO_SKILL,
             "unknown_skills_seen": sorted({s for o in outcomes for s in o.unknown_skills}),
+            REPLAY_META_KEY: replay_meta(twin, container_shift_m=suite.container_shift_m,
+                                         max_steps=suite.max_episode_steps),
             "episodes": [{"episode_index": i, "trial": o.metrics.index, **{k: v for k, v in e.items()
                           if k not in ("episode_ix", "video_path", "wall_s")},
                           "policy": provenance["policy"], "mode": effective_mode, "frames": o.frames}

@@ -35,6 +35,7 @@ from ..constants import (
     DONE,
     OBS_STATE,
     REWARD,
+    SELFEVAL_META_FILE,
     SKILL_INDEX,
     STATE_NAMES,
     SUCCESS,
@@ -52,11 +53,11 @@ from ..learning.qlearning import (
 from ..outputs import atomic_output, refuse_existing
 from ..parallel import JobSession, RunnerConfig
 from ..policies.oneshot import policy_folder as pf
+from .replay import REPLAY_META_KEY, replay_meta
 from .suite import EvalSuite, load_suite
 
 DEFAULT_TRIALS = 24
 WEIGH_S = 0.6  # s the tool is held still after the retract to be weighed
-SELFEVAL_META_FILE = "meta/selfeval.json"
 ROLLOUTS_DIR = f"{pf.SELFEVAL_DIR}/rollouts"
 TRIAL_SEED_BASE = 500_000  # trial seeds stay clear of the eval suites' episode seeds (1000 + i)
 TRIAL_SEEDS_PER_RUN_SEED = 10_000
@@ -239,6 +240,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
                         "reward": float(rewards.sum()), "rewards": [float(r) for r in rewards],
                         "ft_work_j": float(entry["ft_work_j"]), "reached": bool(reached),
                         "scoop_outcome": entry.get("outcome"), "steps": result.steps,
+                        "first_step": result.first_step,
                         "truth_scooped_kg": float(result.masses.get("scoop", 0.0)),
                         "greedy_after": greedy_history[-1], "wall_s": round(result.wall_s, 2)})
                     traces.append(result.trace or [])
@@ -265,7 +267,9 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         meta = {"format": SELFEVAL_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
                 "skill_index": index, "qtable": name, "settings": settings.to_json(), "bootstrap": bootstrap,
                 "base_offsets": list(base), "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "seed": seed,
-                "trials": per_trial}
+                "trials": per_trial,
+                REPLAY_META_KEY: replay_meta(twin, container_shift_m=suite.container_shift_m,
+                                             max_steps=suite.max_episode_steps)}
         write_rollouts(staging / ROLLOUTS_DIR, traces, per_trial, meta, sequence.names)
         report["qtable"] = name
         report["wall_s"] = round(time.perf_counter() - t0, 1)
@@ -345,9 +349,11 @@ def write_rollouts(root: Path, traces: list[list[dict]], per_trial: list[dict], 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from ..dataset_io.writing import write_dataset_card
+    from .evaluator import RUNTIME_PHASES
     from .rollout_dataset import NO_SKILL, skill_vocabulary
+    from .trials import WEIGH_SKILL
 
-    vocab = skill_vocabulary(skills)
+    vocab = skill_vocabulary([*skills, *RUNTIME_PHASES, WEIGH_SKILL])
     ds = LeRobotDataset.create(repo_id, int(CONTROL_RATE), rollout_features(), root=root, robot_type="baxter_twin",
                                use_videos=False)
     for trace, row in zip(traces, per_trial):

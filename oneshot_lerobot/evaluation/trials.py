@@ -207,6 +207,7 @@ def run_trial(job: TrialJob) -> TrialResult:
                 rgb, depth = obs["pixels"][CAMERA], obs["depth"][CAMERA]
             before = runtime.index
             skill = runtime.active_skill
+            state = obs["agent_pos"].copy()  # what the action is chosen from (frame t of a LeRobot episode)
             action = runtime.act(obs["agent_pos"], rgb, depth)
             capture_now = capture_index is not None and before < capture_index <= runtime.index
             if runtime.needs_image:
@@ -218,7 +219,7 @@ def run_trial(job: TrialJob) -> TrialResult:
                 video.add(env.render())
             if trace is not None:
                 trace.append({"step": twin._steps, "skill": skill, "action": action.copy(),
-                              "state": obs["agent_pos"].copy(), "mass": dict(mass), "reward": float(reward)})
+                              "state": state, "mass": dict(mass), "reward": float(reward)})
             if capture_now and captured is None:
                 captured = _pack(twin.get_state(), runtime.get_state(),
                                  {"seed": job.seed, "n_balls": job.n_balls, "skill": runtime.skills[capture_index].name,
@@ -229,7 +230,7 @@ def run_trial(job: TrialJob) -> TrialResult:
                 break
         weighed = None
         if job.weigh_s > 0 and not (terminated or truncated):
-            weighed, obs, info = _weigh(env, runtime, obs, info, job.weigh_s)
+            weighed, obs, info = _weigh(env, runtime, obs, info, job.weigh_s, trace)
         if video is not None:
             video.close()
             video_bytes = video.path.read_bytes() if video.frames else None
@@ -264,13 +265,15 @@ def run_trial(job: TrialJob) -> TrialResult:
     return result
 
 
+WEIGH_SKILL = "weigh"  # the trace's skill name for the still hold after stop_skill
 WEIGH_READ_SHARE = 0.5  # the last half of the hold is read: the F/T filter has settled by then
 
 
-def _weigh(env, runtime, obs, info, hold_s: float):
+def _weigh(env, runtime, obs, info, hold_s: float, trace: list[dict[str, Any]] | None = None):
     """Hold the tool where the runtime last put it for `hold_s` and read its payload as the F/T filter settles:
     the median over the last WEIGH_READ_SHARE of the hold (kg). What a robot does to weigh what it carries (DESIGN.md
-    section 9: read the payload only while still)."""
+    section 9: read the payload only while still). The hold's steps go into `trace` (skill WEIGH_SKILL) like any
+    other, so a trial's episode holds every action the twin received (`oneshot replay`)."""
     from ..skills.runtime import _action
     from ..skills.world import RobotState
 
@@ -279,7 +282,11 @@ def _weigh(env, runtime, obs, info, hold_s: float):
     steps = max(int(round(hold_s * CONTROL_RATE)), 2)
     readings = []
     for _ in range(steps):
-        obs, _, terminated, truncated, info = env.step(action)
+        state = obs["agent_pos"].copy()
+        obs, reward, terminated, truncated, info = env.step(action)
+        if trace is not None:
+            trace.append({"step": env.unwrapped._steps, "skill": WEIGH_SKILL, "action": action.copy(), "state": state,
+                          "mass": dict(info["ground_truth"]["mass"]), "reward": float(reward)})
         runtime.payload.update(RobotState.from_vector(obs["agent_pos"]))
         readings.append(runtime.payload.mass)
         if terminated or truncated:

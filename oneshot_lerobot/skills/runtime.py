@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import ACTION_DIM, CONTROL_RATE, POLICY_MODES
+from ..constants import ACTION_DIM, CONTROL_RATE, POLICY_MODES, WRENCH_NAMES
 from ..geometry import pose_from_xyzw
 from ..policies.oneshot import policy_folder
 from .library import GOAL, SkillContext, SkillGains, Transition, VisualServoing, make_skill
@@ -41,7 +41,8 @@ from .world import PayloadSensor, RobotState, WorldModel
 SEQUENCE_FORMAT = SKILL_SEQUENCE_FORMAT
 MODES = POLICY_MODES
 PERCEIVE_STEPS = 3  # camera frames looked at (and F/T samples taken) before the first skill
-__all__ = ["ACTION_DIM", "CONTROL_RATE", "MODES", "PERCEIVE_STEPS", "SkillRuntime", "SkillRuntimeError"]
+__all__ = ["ACTION_DIM", "CONTROL_RATE", "MODES", "PERCEIVE_STEPS", "SkillRuntime", "SkillRuntimeError",
+           "replay_actions"]
 
 
 class SkillRuntimeError(policy_folder.PolicyFolderError):
@@ -77,7 +78,7 @@ class SkillRuntime:
                                        demo_bed_surface_m=demo_bed_surface_m) if mode == "skills" else None
         self.ctx = SkillContext(self.world, self.payload, self.gains, self.dt)
         self.demo_tool = np.asarray(tracked[policy_folder.TOOL_KEY], dtype=float)
-        self._replay_pos, self._replay_quat = pose_from_xyzw(_bridge(self.demo_tool))
+        self._replay = replay_actions(self.demo_tool)
         import scipy.signal  # noqa: F401  (path smoothing at each skill's start: a first import costs ~0.5 s)
 
         self.reset()
@@ -178,7 +179,7 @@ class SkillRuntime:
     @property
     def done(self) -> bool:
         if self.mode == "replay":
-            return self.steps >= len(self._replay_pos)
+            return self.steps >= len(self._replay)
         return self.index >= len(self.skills)
 
     @property
@@ -205,9 +206,9 @@ class SkillRuntime:
         self.payload.update(state)
         self._add_effort(state)
         if self.mode == "replay":
-            k = min(self.steps, len(self._replay_pos) - 1)
+            k = min(self.steps, len(self._replay) - 1)
             self.steps += 1
-            return _action(self._replay_pos[k], self._replay_quat[k], np.zeros(6))
+            return self._replay[k].copy()
         if self.hold_pose is None:
             self.hold_pose = (state.pos.copy(), state.quat.copy())
         if self.index < 0:
@@ -319,6 +320,18 @@ class SkillRuntime:
 def _action(pos: np.ndarray, quat: np.ndarray, wrench: np.ndarray) -> np.ndarray:
     q = quat / np.linalg.norm(quat)
     return np.concatenate([pos, q, wrench]).astype(np.float32)
+
+
+def replay_actions(demo_tool: np.ndarray) -> np.ndarray:
+    """The replay baseline's action at every step k, (frames, ACTION_DIM) float32: the demonstrated tool pose of
+    frame k (frames the tracker lost bridged by `_bridge`, quaternions w first and kept on one hemisphere by
+    `pose_from_xyzw`) as the TCP target, with no wrench. Step k past the end repeats the last row.
+
+    One function for the runtime's `mode="replay"` and for the behaviour-cloning dataset `oneshot learn` derives
+    from the demonstration (`bc_dataset`), so what the baseline sends and what a trainer learns cannot drift apart."""
+    pos, quat = pose_from_xyzw(_bridge(demo_tool))
+    no_wrench = np.zeros(len(WRENCH_NAMES))
+    return np.stack([_action(p, q, no_wrench) for p, q in zip(pos, quat)])
 
 
 def _bridge(poses: np.ndarray) -> np.ndarray:

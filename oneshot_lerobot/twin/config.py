@@ -201,3 +201,37 @@ def source_bed_site(cfg: TwinConfig, source_dimensions: dict, surface_z: float |
 
     return BedSite((cfg.source.position[0], cfg.source.position[1], cfg.source.wall),
                    source_dimensions["inner_length"], source_dimensions["inner_width"], surface_z)
+
+
+# ------------------------------------------------------------------------------------------ as JSON (replay)
+_NESTED = {"source": ContainerConfig, "target": ContainerConfig, "scoop": ScoopConfig, "camera": CameraConfig,
+           "physics": PhysicsConfig}
+
+
+def config_to_dict(cfg: TwinConfig) -> dict:
+    """The config as plain JSON values: what a rollout dataset stores so that its episodes can be re-run on the same
+    twin from the dataset alone (`oneshot replay`)."""
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(data: dict) -> TwinConfig:
+    """The inverse of `config_to_dict` (lists back to tuples); a key this version does not know is refused, so a
+    dataset from another twin is not replayed on this one as if it were."""
+    def build(cls, values: dict, where: str):
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise TwinConfigError(f"twin config {where}: unknown setting(s) {', '.join(unknown)} (from another "
+                                  "version of the twin?)")
+        kwargs = {}
+        for name, value in values.items():
+            nested = _NESTED.get(name) if cls is TwinConfig else None
+            if nested is not None:
+                kwargs[name] = build(nested, value, f"{where}.{name}" if where else name)
+            else:
+                kwargs[name] = tuple(value) if isinstance(value, list) else value
+        return cls(**kwargs)
+
+    if not isinstance(data, dict):
+        raise TwinConfigError(f"twin config: expected a mapping, got {type(data).__name__}")
+    return build(TwinConfig, data, "")
