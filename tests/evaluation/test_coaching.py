@@ -188,3 +188,14 @@ def test_ctrl_c_during_coaching_leaves_the_policy_untouched_and_nothing_at_out(p
     assert proc.returncode == 130, err[-2000:]
     assert not out.exists()
     assert digest(policy) == before
+
+
+def test_a_branched_trial_replays_exactly_from_the_run_s_first_trial(coached, tmp_path):
+    """`oneshot replay` rebuilds a branched trial's start from the first trial's actions up to the branch step."""
+    from oneshot_lerobot.evaluation.replay import replay
+
+    result = replay(coached / "coach" / "rollouts", tmp_path / "replay", episodes="0,1", progress=False)
+    first, branched = result.report["episodes"]
+    assert first["prefix_steps"] == 0 and branched["prefix_steps"] > 0
+    assert first["exact"] and branched["exact"] and result.report["all_exact"]
+    assert branched["masses_g"]["transferred_g"]["difference"] == 0.0

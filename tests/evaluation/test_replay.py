@@ -153,3 +153,27 @@ def test_divergence_measures(tmp_path):
     assert first_divergence(curves) == 1
     rep[2] = np.nan
     assert np.isinf(divergence(rec, rep)["joint_rad"][2])
+
+
+def test_a_demonstration_replays_as_the_robot_following_the_tracked_tool(tmp_path_factory, tmp_path):
+    """A demo dataset has no action: the arm sends the tracked tool trajectory, and the report says how well it
+    followed, where it first could not, and what it moved beside what the person moved."""
+    from tests.policies import learned_policy_folder
+
+    dataset = learned_policy_folder(tmp_path_factory).parent / "dataset"
+    out = tmp_path / "demo"
+    proc = _run("replay", "--dataset", str(dataset), "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "commanded vs achieved TCP" in proc.stdout and "the person" in proc.stdout
+    report = json.loads((out / "replay_report.json").read_text())
+    (ep,) = report["episodes"]
+    info = json.loads((dataset / "meta" / "info.json").read_text())
+    assert report["kind"] == "demo" and ep["frames"] == info["total_frames"]
+    follow = ep["following"]
+    assert 0.0 < follow["median_pos_m"] < 0.02  # the arm follows a reachable, person-speed path within 2 cm
+    assert follow["max_pos_m"] >= follow["median_pos_m"]
+    assert ep["twin"]["n_balls"] == 40 and ep["twin"]["n_balls_from"] == "ground truth"
+    assert {"transferred_g", "spilled_g"} <= set(ep["masses_g"])
+    assert ep["masses_g"]["transferred_g"]["person"] > 0.0
+    assert ep["vs_person"] is not None and ep["vs_person"]["median_pos_m"] < 0.03
+    assert (out / "replay.png").stat().st_size > 10_000

@@ -150,3 +150,18 @@ def test_rft_calibrate_fits_drags_into_the_policy_folder_and_self_eval_bootstrap
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("oneshot rft-calibrate: error:"), err
         assert (folder / pf.RFT_CALIBRATION_FILE).read_bytes() == before
+
+
+def test_a_trial_replays_exactly_with_its_weighing_hold(tuned, tmp_path):
+    """Every action of a self-evaluation trial is a frame of its episode, the still hold it was weighed in too, so
+    the replay ends with the same scoop load."""
+    import json
+
+    from oneshot_lerobot.evaluation.replay import load_recorded, replay
+
+    rollouts = tuned.out / "selfeval" / "rollouts"
+    result = replay(rollouts, tmp_path / "replay", episodes=None, progress=False)
+    assert result.report["kind"] == "selfeval" and result.report["all_exact"]
+    assert all(ep["masses_g"]["scoop_g"]["difference"] == 0.0 for ep in result.report["episodes"])
+    vocab = json.loads((rollouts / "meta" / "selfeval.json").read_text())["skill_vocabulary"]
+    assert vocab[int(load_recorded(rollouts, 0).skills[-1])] == "weigh"
