@@ -422,7 +422,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = out_dir / ("demo.bag" if args.format == "ros1" else "demo")
-    steps = 8
+    steps = 9
     print(f"[1/{steps}] recording a human demonstration in the twin -> {bag}")
     summary = record_demonstration(bag, args.format, seed=args.seed, n_balls=args.balls, operator="human",
                                    overwrite=args.overwrite, base=_base_config(args), progress=not args.quiet,
@@ -444,7 +444,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     policy = out_dir / "policy"
     print(f"\n[4/{steps}] learning the skill sequence from the demonstration's pixels -> {policy}")
-    learned = learn(dataset, policy, overwrite=args.overwrite)
+    learned = learn(dataset, policy, overwrite=args.overwrite, bc_dataset=out_dir / "dataset_bc")
     print("\n".join(learned.lines()))
 
     from .evaluation import evaluate
@@ -477,13 +477,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
           f"-> {s['last_ft_work_j']:.3f} J")
 
     coached = _demo_coaching(args, out_dir, tuned, results["self-evaluated"], suite, steps)
+
+    from .evaluation.replay import replay
+
+    replayed = out_dir / "replay"
+    print(f"\n[9/{steps}] replaying the first eval episode on the twin from its dataset alone -> {replayed}")
+    print("\n".join(replay(out_dir / "eval" / "rollouts", replayed, episodes="0", overwrite=args.overwrite,
+                           progress=not args.quiet).lines()))
     print(f"\ndone: bag     {bag.resolve()}\n      dataset {dataset.resolve()} "
           f"(load it with LeRobotDataset('{converted.repo_id}', root='{dataset}'))\n      policy  {policy.resolve()}"
           f"\n      tuned   {tuned.resolve()} (Q-table in qtables/, trials in selfeval/rollouts, plots in selfeval/)"
           f"\n      coached {coached.resolve()} (bandit tables in qtables/coach_*, trials in coach/rollouts, plots "
           f"in coach/)"
           f"\n      eval    {(out_dir / 'eval').resolve()}, {(out_dir / 'eval_selfeval').resolve()} and "
-          f"{(out_dir / 'eval_coached').resolve()}")
+          f"{(out_dir / 'eval_coached').resolve()}"
+          f"\n      replay  {replayed.resolve()}; the demonstration as a behaviour-cloning dataset: "
+          f"{(out_dir / 'dataset_bc').resolve()}")
     return 0
 
 
