@@ -28,6 +28,9 @@ DEMO_COACH_POUR_TRIALS = 6  # then the paper's input, the unscoop on pitch down
 # dataset root it finds incomplete). A verb that reads a repo id or pushes decides for itself. Decided here, once.
 OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "coach", "rft-calibrate", "demo",
                  "replay")
+# Verbs that read a folder where a hub repo id (NS/NAME[@REVISION]) may stand instead: verb -> (argument, kind). The
+# repo is fetched into the hub cache before the verb goes offline (hub.resolve_repo).
+REPO_ARGS = {"eval": ("policy", "policy"), "learn": ("dataset", "dataset")}
 COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials")
 
 
@@ -536,6 +539,44 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
     return coached
 
 
+def cmd_push(args: argparse.Namespace) -> int:
+    from . import hub
+
+    if args.quiet:
+        from huggingface_hub.utils import disable_progress_bars
+
+        disable_progress_bars()
+    result = hub.push(args.path, args.repo_id, revision=args.revision, tag=args.tag, private=args.private,
+                      message=args.message, with_datasets=args.with_datasets, eval_run=args.eval)
+    print("\n".join(result.lines()))
+    return 0
+
+
+def cmd_pull(args: argparse.Namespace) -> int:
+    from . import hub
+
+    if args.quiet:
+        from huggingface_hub.utils import disable_progress_bars
+
+        disable_progress_bars()
+    result = hub.pull(args.repo, args.out, revision=args.revision, repo_type=args.repo_type, overwrite=args.overwrite)
+    print("\n".join(result.lines()))
+    return 0
+
+
+def _fetch_repo_arg(args: argparse.Namespace, name: str, kind: str) -> None:
+    """A hub repo id given where the verb reads a folder: downloaded now (hub cache), replaced by its local path."""
+    value = getattr(args, name, None)
+    if not value or Path(value).expanduser().exists() or "/" not in value:
+        return  # a local path (or a mistake the verb reports): nothing to fetch, huggingface_hub not even imported
+    from . import hub
+
+    if hub.is_repo_ref(value):
+        setattr(args, name, str(hub.resolve_repo(value, kind)))
+        print(f"{name} {value}: fetched into the hub cache: {getattr(args, name)}")
+        hub.go_offline()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="oneshot",
@@ -576,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("convert", help="rosbags -> a LeRobot v3.0 dataset, per a recipe",
                        description="Convert bags into one LeRobot v3.0 dataset (one episode per bag or per the "
                                    "recipe's split) through LeRobot's own writer: RGB as video, depth lossless "
-                                   "(16-bit PNG, exact mm), zero-order-hold alignment onto the fps grid with "
+                                   "(RGB-packed PNG, exact mm), zero-order-hold alignment onto the fps grid with "
                                    "staleness bounds, provenance in meta/conversion.json.")
     p.add_argument("bags", nargs="+", metavar="BAG",
                    help="ROS1 .bag, ROS2 bag folder (sqlite3/mcap), bare .mcap/.db3, or a folder of bags (the bags "
@@ -779,6 +820,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_twin_options(p)
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("push", help="share a dataset or a policy folder on a Hugging Face hub, with its card",
+                       description="Push a LeRobot v3.0 dataset (through LeRobot's push_to_hub: the files, a dataset "
+                                   "card with the provenance of meta/conversion.json or the rollout metadata, and "
+                                   "LeRobot's v3.0 tag) or a one-shot policy folder (every file and a model card in "
+                                   "one commit: the skill sequence, the latest evaluation, the self-evaluation and "
+                                   "coaching runs with their Q-tables' hashes, and the lineage: parent policy, "
+                                   "demonstration and trial datasets by repo id and commit where known). The token "
+                                   "is huggingface_hub's (HF_TOKEN, or `hf auth login`); HF_ENDPOINT picks the hub.")
+    p.add_argument("path", metavar="PATH", help="a dataset root (holds meta/info.json) or a policy folder (config.json)")
+    p.add_argument("--repo-id", required=True, metavar="NS/NAME", help="the repo to push to (created if missing)")
+    p.add_argument("--revision", default=None, metavar="BRANCH",
+                   help="push to this branch (made from main if new; default main)")
+    p.add_argument("--tag", default=None, help="tag the pushed commit (a tag that exists is refused, not moved)")
+    p.add_argument("--private", action="store_true", help="create the repo private (an existing one keeps its setting)")
+    p.add_argument("--message", default=None, metavar="M", help="the commit message")
+    p.add_argument("--with-datasets", action="store_true",
+                   help="a policy: first push the datasets it came from as their own dataset repos, linked from its "
+                        "card (selfeval/rollouts -> NS/NAME-selfeval-rollouts, coach/rollouts -> "
+                        "NS/NAME-coach-rollouts, the demonstration dataset -> NS/NAME-demo)")
+    p.add_argument("--eval", default=None, metavar="RUN",
+                   help="a policy: the `oneshot eval` run whose figures go on the card (default: the newest run "
+                        "beside the policy folder that evaluated it)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_push)
+
+    p = sub.add_parser("pull", help="download a dataset or policy repo from a Hugging Face hub into a new folder",
+                       description="Download a repo (a version: a branch, a tag or a commit) into a new folder, "
+                                   "whole or not at all (it is downloaded beside DIR and renamed). Offline "
+                                   "(HF_HUB_OFFLINE=1) it is copied from the hub cache if the cache holds it.")
+    p.add_argument("repo", metavar="NS/NAME", help="the repo id (NS/NAME, or NS/NAME@REVISION)")
+    p.add_argument("--out", required=True, metavar="DIR", help="the folder to create")
+    p.add_argument("--revision", default=None, help="a branch, a tag or a commit sha (default main)")
+    p.add_argument("--repo-type", choices=("auto", "model", "dataset"), default="auto",
+                   help="auto: whichever of the two exists (default)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_pull)
     return parser
 
 
@@ -792,9 +871,11 @@ def main(argv: list[str] | None = None) -> int:
 
     os.environ.setdefault("MUJOCO_GL", "egl")  # the process's choice of renderer, made here and nowhere in the library
     os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder's banner on every video
-    if args.verb in OFFLINE_VERBS:
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
     try:
+        if args.verb in REPO_ARGS:  # before the verb goes offline: huggingface_hub reads the switch at import
+            _fetch_repo_arg(args, *REPO_ARGS[args.verb])
+        if args.verb in OFFLINE_VERBS:
+            os.environ.setdefault("HF_HUB_OFFLINE", "1")
         return args.func(args)
     except KeyboardInterrupt:
         import signal

@@ -31,7 +31,7 @@ from .episode_writer import ConversionError
 from .jobs import BagJob, BagResult, CheckJob, check_bag_job, convert_bag_job, describe_job, worker_init
 from .provenance import ConversionSummary, card_lines, skew_stats
 from .recipe import Recipe
-from .resume import ExistingDataset, load_existing, save_stats_state
+from .resume import ExistingDataset, load_existing, refuse_older_depth_format, save_stats_state
 
 __all__ = ["ConversionError", "ConversionSummary", "DryRun", "convert_bags", "dry_run_bags", "probe_clocks",
            "sha256_of", "write_bag_dataset"]
@@ -228,6 +228,8 @@ def convert_bags(
             todo.append(i)
     if existing is not None and not todo:
         return _summary_of(existing, repo_id, statuses, time.perf_counter() - t0)  # nothing new: nothing written
+    if existing is not None:
+        refuse_older_depth_format(existing)
     if not todo:
         raise BatchFailed(f"no bag converted: {_reasons(statuses)}", statuses)
     recipe = with_vocabularies(recipe, ([existing.vocabularies] if existing else [])

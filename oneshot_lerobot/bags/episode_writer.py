@@ -460,7 +460,7 @@ class BagToDataset:
                                         image_writer_threads=DEPTH_WRITER_THREADS if has_depth else 0)
 
 
-DEPTH_WRITER_THREADS = 2  # 16-bit PNG encoding of depth runs beside the main loop
+DEPTH_WRITER_THREADS = 2  # PNG encoding of the packed depth runs beside the main loop
 SVTAV1_MIN_SIDE = 32  # px: SVT-AV1 crashes (SIGFPE) on tiny frames (seen at 10x8; 64x48 encodes)
 
 

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import CONVERSION_FILE
+from ..constants import CONVERSION_FILE, OBS_DEPTH
 from ..dataset_io.writing import ImageStats
 from .checks import open_categories
-from .depth import DepthHistogram
+from .depth import DEPTH_ENCODING, DepthHistogram, is_packed_depth
 from .episode_writer import ConversionError
 from .recipe import Recipe
 
@@ -66,10 +66,22 @@ def load_existing(out: Path, recipe: Recipe) -> ExistingDataset:
         raise ConversionError(f"--resume: the recipe differs from the one {out} was converted with (in "
                               f"{', '.join(differ)}); use that recipe, convert into another --out, or pass "
                               "--overwrite to replace it")
+    info = json.loads((out / "meta" / "info.json").read_text())
     depth, images = load_stats_state(out)
     vocab = {k: list(v) for k, v in (provenance.get("categories") or {}).items() if k in open_keys}
-    info = json.loads((out / "meta" / "info.json").read_text())
     return ExistingDataset(out, provenance, info, depth, images, vocab)
+
+
+def refuse_older_depth_format(existing: ExistingDataset) -> None:
+    """A dataset whose depth is stored in an earlier format (the 16-bit PNG) cannot take new episodes: LeRobot
+    merges only datasets with identical features, and the new bags' depth is packed RGB (`bags/depth.py`)."""
+    out = existing.root
+    for key, feature in existing.info.get("features", {}).items():
+        if key.startswith(f"{OBS_DEPTH}.") and not is_packed_depth(feature):
+            found = (feature.get("info") or {}).get("encoding", "unknown")
+            raise ConversionError(f"--resume: {out} stores {key} in an earlier depth format ({found!r}, not "
+                                  f"{DEPTH_ENCODING!r}); convert all its bags again with --overwrite, or into another "
+                                  "--out")
 
 
 def save_stats_state(root: Path, depth: dict[str, DepthHistogram], images: dict[str, ImageStats]) -> None:

@@ -4,6 +4,7 @@
 - `wait_for_encoder`: back-pressure, so LeRobot's streaming video encoder never drops a frame.
 - `stop_dataset_writers`: stop LeRobot's encoder and image-writer threads before a failed output is removed.
 - `ImageStats` + `write_image_stats`: true RGB statistics in `meta/stats.json` (see the LeRobot 0.4.4 note below).
+- `update_feature_info`: entries of a feature's `info` in `meta/info.json` (the exact depth statistics in mm).
 - `write_dataset_card`: the `README.md` LeRobot's `push_to_hub` would write, plus the dataset's provenance.
 - `merge_datasets`: LeRobot's `aggregate_datasets`, with its progress bars off when the caller is quiet.
 
@@ -27,6 +28,7 @@ __all__ = [
     "ImageStats",
     "merge_datasets",
     "stop_dataset_writers",
+    "update_feature_info",
     "wait_for_encoder",
     "write_dataset_card",
     "write_image_stats",
@@ -34,6 +36,7 @@ __all__ = [
 
 STATS_FILE: Final = "meta/stats.json"  # LeRobot's STATS_PATH
 INFO_FILE: Final = "meta/info.json"  # LeRobot's INFO_PATH
+META_JSON_INDENT: Final = 4  # as LeRobot's write_info / write_stats indent
 ENCODER_POLL_S: Final = 0.002  # s between checks of a full video encoder queue
 CARD_LICENSE: Final = "apache-2.0"  # what `LeRobotDataset.push_to_hub` writes by default
 CARD_TAGS: Final = ("oneshot-lerobot",)
@@ -146,7 +149,24 @@ def replace_feature_stats(root: str | Path, stats: Mapping[str, dict[str, Any]])
     for key, new in stats.items():
         old = current.get(key, {})
         current[key] = {k: v for k, v in new.items() if not old or k in old or k in BASIC_STATS}
-    path.write_text(json.dumps(current, indent=4))
+    path.write_text(json.dumps(current, indent=META_JSON_INDENT))
+
+
+def update_feature_info(root: str | Path, entries: Mapping[str, Mapping[str, Any]]) -> None:
+    """Set entries of each named feature's `info` in `meta/info.json` of the finalized dataset at `root` (statistics
+    derived from the data, such as the depth's in mm: `merge_datasets` leaves them out of the merged dataset)."""
+    path = Path(root) / INFO_FILE
+    info = json.loads(path.read_text())
+    for key, new in entries.items():
+        feature = info["features"][key]
+        feature["info"] = {**(feature.get("info") or {}), **new}
+    path.write_text(json.dumps(info, indent=META_JSON_INDENT))
+
+
+STATS_MM_KEY: Final = "stats_mm"  # a depth feature's exact statistics in mm, in its `info` (`bags/depth.py`)
+#: keys of a feature's `info` that describe its data rather than its format (`update_feature_info` writes them):
+#: they differ between the datasets a merge joins, and the merged dataset's are written after the merge
+DATA_INFO_KEYS: Final = (STATS_MM_KEY,)
 
 
 def write_image_stats(root: str | Path, stats: Mapping[str, ImageStats]) -> None:
@@ -212,14 +232,48 @@ def _aggregate_bars(show: bool) -> Iterator[None]:
         aggregate.tqdm = saved
 
 
+def _format_features(features: Mapping[str, dict]) -> dict[str, dict]:
+    """Features without their DATA_INFO_KEYS: what must agree between datasets that merge."""
+    out = {}
+    for key, feature in features.items():
+        info = feature.get("info")
+        if isinstance(info, dict) and any(k in info for k in DATA_INFO_KEYS):
+            feature = {**feature, "info": {k: v for k, v in info.items() if k not in DATA_INFO_KEYS}}
+        out[key] = feature
+    return out
+
+
+@contextlib.contextmanager
+def _merge_by_format() -> Iterator[None]:
+    """LeRobot 0.4.4's `aggregate_datasets` refuses datasets whose features differ in any way (its
+    `validate_all_metadata`), statistics we keep in a feature's `info` included, and gives the merged dataset the
+    first part's features. For the duration of one merge, parts are compared without DATA_INFO_KEYS and the merged
+    dataset gets none (the caller writes the merged ones)."""
+    from lerobot.datasets import aggregate
+
+    saved = aggregate.validate_all_metadata
+
+    def validate(all_metadata):
+        for meta in all_metadata:
+            meta.info["features"] = _format_features(meta.info["features"])
+        return saved(all_metadata)
+
+    aggregate.validate_all_metadata = validate
+    try:
+        yield
+    finally:
+        aggregate.validate_all_metadata = saved
+
+
 def merge_datasets(
     parts: Sequence[str | Path], out: str | Path, repo_id: str, *, progress: bool = False
 ) -> Path:
     """Join the datasets `parts` (in that order) into a new dataset at `out` with LeRobot's `aggregate_datasets`
-    (episodes renumbered, statistics merged by count). The parts are left in place."""
+    (episodes renumbered, statistics merged by count; a feature's DATA_INFO_KEYS are left out). The parts are left
+    in place, unchanged."""
     from lerobot.datasets.aggregate import aggregate_datasets
 
-    with _aggregate_bars(progress):
+    with _aggregate_bars(progress), _merge_by_format():
         aggregate_datasets(
             [repo_id] * len(parts), repo_id, roots=[Path(p) for p in parts], aggr_root=Path(out)
         )

@@ -1,8 +1,8 @@
 """The rollout dataset of an evaluation: every episode as a LeRobot v3.0 episode, one per trial.
 
 Layout (DESIGN.md section 3, "Rollout datasets"): the same observation features the twin produces
-(`observation.state`, `observation.images.kinect` as video, `observation.depth.kinect` lossless as 16-bit PNG, as
-`bags/depth.py` stores it), the `action` actually sent, `next.reward` (g delivered in the step), `next.done`,
+(`observation.state`, `observation.images.kinect` as video, `observation.depth.kinect` lossless, exact mm packed into
+an RGB PNG as `bags/depth.py` stores it), the `action` actually sent, `next.reward` (g delivered in the step), `next.done`,
 `next.success`, and `skill.index`: the skill active when the action was chosen, an index into the vocabulary stored
 in `meta/eval.json` (-1 = no skill active). Frame t pairs the observation the policy saw with the action it sent
 and the reward, done and success that followed, LeRobot's convention.
@@ -52,7 +52,7 @@ STATE_KEY = OBS_STATE
 SKILL_KEY = SKILL_INDEX
 NO_SKILL = -1
 DEFAULT_VCODEC = "libsvtav1"
-DEPTH_WRITER_THREADS = 1  # 16-bit PNG encoding of depth beside the rollout
+DEPTH_WRITER_THREADS = 1  # PNG encoding of the packed depth beside the rollout
 
 
 def rollout_features(height: int, width: int) -> dict[str, dict]:
@@ -108,11 +108,11 @@ class RolloutWriter:
         self.ds.save_episode()
 
     def finalize(self) -> None:
-        """Mandatory: writes the parquet footers (without it the dataset does not load), then true depth and RGB
-        statistics (LeRobot 0.4.4's streaming encoder writes an RGB std of ~0: `dataset_io.writing`)."""
+        """Mandatory: writes the parquet footers (without it the dataset does not load), then exact depth statistics
+        (the packed image's in meta/stats.json, mm in the feature's info: `bags/depth.py`) and true RGB ones
+        (LeRobot 0.4.4's streaming encoder writes an RGB std of ~0: `dataset_io.writing`)."""
         self.ds.finalize()
-        if self.histogram.frames:
-            write_depth_stats(self.root, {DEPTH_KEY: self.histogram})
+        write_depth_stats(self.root, {DEPTH_KEY: self.histogram})
         write_image_stats(self.root, {RGB_KEY: self.image_stats})
 
     def abort(self) -> None:
@@ -122,8 +122,8 @@ class RolloutWriter:
 
 def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: Sequence[DepthHistogram],
                    image_stats: Sequence[ImageStats], eval_meta: dict[str, Any]) -> Path:
-    """Join one-episode datasets (in the order given) into the dataset `out`, with exact depth and RGB statistics,
-    the evaluation's metadata in `meta/eval.json` and a dataset card. The parts are consumed."""
+    """Join one-episode datasets (in the order given) into the dataset `out`, with exact depth (packed image and mm)
+    and RGB statistics, the evaluation's metadata in `meta/eval.json` and a dataset card. The parts are consumed."""
     out = Path(out)
     if len(parts) == 1:
         Path(parts[0]).rename(out)
@@ -134,8 +134,7 @@ def merge_rollouts(parts: Sequence[Path], out: Path, repo_id: str, histograms: S
     merged = DepthHistogram()
     for h in histograms:
         merged.merge(h)
-    if merged.frames:
-        write_depth_stats(out, {DEPTH_KEY: merged})
+    write_depth_stats(out, {DEPTH_KEY: merged})
     rgb = ImageStats()
     for stats in image_stats:
         rgb.merge(stats)

@@ -2,8 +2,9 @@
 
 `LeRobotDataset[i]` decodes the video around each item (~15 ms a frame); perception walks an episode once, so this
 reader decodes the episode's span of the video file in one pass with PyAV (the same decoder LeRobot's "pyav" backend
-uses: frame i is bit-identical to `dataset[i]`) and decodes the 16-bit depth PNGs from the data parquet (the same
-millimetres as `depth_to_mm(dataset[i][depth_key])`). Frame i of the video is the one whose timestamp is nearest to
+uses: frame i is bit-identical to `dataset[i]`) and decodes the depth PNGs from the data parquet with OpenCV (exact
+millimetres packed into RGB, `bags/depth.py`, or a legacy 16-bit PNG: the same millimetres as
+`depth_to_mm(dataset[i][depth_key])`). Frame i of the video is the one whose timestamp is nearest to
 `from_timestamp + i / fps`, as LeRobot picks it. Only `observation.*` columns are read: perception never sees
 `ground_truth.*`.
 
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from ..bags.depth import PACKED_CHANNELS, depth_to_mm
 from ..constants import OBS_DEPTH, OBS_IMAGES
 from ..dataset_io.reading import episode_files, load_episode_table, open_metadata
 from .errors import PerceptionError
@@ -95,12 +97,18 @@ def iter_depth(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray]]:
 
 
 def _decode_depth(src: EpisodeSource, i: int, raw: bytes | None) -> np.ndarray:
+    """One depth PNG -> uint16 mm (H, W): a packed RGB frame (OpenCV decodes it as BGR) or a legacy 16-bit one."""
     import cv2
 
-    depth = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw is not None else None
-    if depth is None:
+    image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED) if raw is not None else None
+    if image is None:
         raise PerceptionError(f"{src.data_paths[0]}: frame {i}'s depth image does not decode")
-    return depth if depth.dtype == np.uint16 else depth.astype(np.uint16)
+    if image.ndim == 3 and image.shape[2] == PACKED_CHANNELS:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    try:
+        return depth_to_mm(image)
+    except ValueError as exc:
+        raise PerceptionError(f"{src.data_paths[0]}: frame {i}'s depth image is not depth: {exc}") from None
 
 
 def _depth_bytes(src: EpisodeSource) -> list[bytes | None]:

@@ -88,7 +88,9 @@ def test_twin_bag_converts_losslessly(tmp_path, twin_bags, fmt):
     # the dataset's features: RGB video, lossless depth, ground truth outside observation.*
     feats = ds.meta.features
     assert feats["observation.images.kinect"]["dtype"] == "video"
-    assert feats["observation.depth.kinect"]["dtype"] == "image"
+    depth_ft = feats["observation.depth.kinect"]
+    assert depth_ft["dtype"] == "image" and tuple(depth_ft["shape"])[2] == 3  # packed RGB, what LeRobot's tools read
+    assert depth_ft["info"]["unit"] == "mm" and depth_ft["info"]["encoding"] == "rgb_packed_mm"
     gt = [k for k in feats if k.startswith("ground_truth.")]
     assert {"ground_truth.phase", "ground_truth.source_pose", "ground_truth.scoop_pose"} <= set(gt)
     assert "observation.wrench" not in feats  # a human demo has no wrist sensor: the optional stream is absent
@@ -144,6 +146,8 @@ def test_robot_bag_wrench_and_joints_are_held_values(tmp_path, twin_bags):
 
 
 def test_two_bags_in_parallel_make_two_episodes(tmp_path, twin_bags):
+    from oneshot_lerobot.perception.frames import episode_source, iter_depth
+
     out = tmp_path / "ds"
     bags = [twin_bags["ros1"][0], twin_bags["mcap"][0]]
     summary = convert_bags(bags, load_recipe(TWIN_RECIPE), out, workers=2, quiet=True)
@@ -153,8 +157,28 @@ def test_two_bags_in_parallel_make_two_episodes(tmp_path, twin_bags):
     assert int(ds[len(ds) - 1]["episode_index"]) == 1
     prov = json.loads((out / "meta" / "conversion.json").read_text())
     assert [b["bag"] for b in prov["bags"]] == [b.name for b in bags]
-    stats = json.loads((out / "meta" / "stats.json").read_text())
-    assert stats["observation.depth.kinect"]["max"][0][0][0] > 255  # true millimetres, not 8-bit
+    # statistics: stats.json describes the packed image LeRobotDataset returns; info.json the exact mm, of both bags
+    stats = json.loads((out / "meta" / "stats.json").read_text())["observation.depth.kinect"]
+    assert np.array(stats["mean"]).shape == (3, 1, 1) and 0 <= np.min(stats["min"]) <= np.max(stats["max"]) <= 1
+    mm = json.loads((out / "meta" / "info.json").read_text())["features"]["observation.depth.kinect"]["info"]["stats_mm"]
+    assert mm["count"] == len(ds)
+    depths = [d for ep in (0, 1) for _, d in iter_depth(episode_source(out, ep))]
+    assert mm["max"] == max(int(d.max()) for d in depths) > 255  # true millimetres, not 8-bit
+    assert mm["min"] == min(int(d.min()) for d in depths) and mm["min"] <= mm["q50"] <= mm["max"]
+
+
+def test_resume_appends_to_a_dataset_with_depth_statistics(tmp_path, twin_bags):
+    """The existing dataset's mm statistics (in its features' info) differ from the new bag's: LeRobot's merge still
+    takes both, and the resumed dataset's statistics cover every frame."""
+    out = tmp_path / "ds"
+    first = convert_bags([twin_bags["ros1"][0]], load_recipe(TWIN_RECIPE), out, quiet=True)
+    summary = convert_bags([twin_bags["ros1"][0], twin_bags["mcap"][0]], load_recipe(TWIN_RECIPE), out, quiet=True,
+                           resume=True)
+    assert summary.episodes == 2 and summary.frames > first.frames
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["features"]["observation.depth.kinect"]["info"]["stats_mm"]["count"] == summary.frames
+    ds = _load(out, "pyav")
+    assert int(ds[len(ds) - 1]["episode_index"]) == 1 and ds[len(ds) - 1]["observation.depth.kinect"].shape[0] == 3
 
 
 def test_decodes_with_torchcodec_too(tmp_path, twin_bags):

@@ -179,7 +179,9 @@ def test_rollout_dataset_loads_with_the_declared_features(scripted_runs):
     assert {"seed", "container_shift_m", "n_balls", "policy", "mode", "transferred_g", "spilled_g",
             "effort_j"} <= set(meta["episodes"][0])
     stats = json.loads((result.out / roll["root"] / "meta" / "stats.json").read_text())
-    assert stats["observation.depth.kinect"]["max"][0][0][0] > 400  # exact mm statistics, not 8-bit ones
+    assert np.array(stats["observation.depth.kinect"]["mean"]).shape == (3, 1, 1)  # the packed image, as LeRobot's
+    stats_mm = f["observation.depth.kinect"]["info"]["stats_mm"]  # exact mm statistics of every episode
+    assert stats_mm["count"] == ds.num_frames and stats_mm["max"] > 400 and stats_mm["min"] <= stats_mm["q50"]
     frames = np.stack([ds[i]["observation.images.kinect"].numpy() for i in range(0, ds.num_frames, 7)])
     std = np.array(stats["observation.images.kinect"]["std"]).ravel()
     assert np.all(std > 0.02)  # LeRobot 0.4.4's streaming stats say ~0 (uint8 overflow)

@@ -151,6 +151,40 @@ def test_packed_depth_survives_lerobot_eval_preprocessing(learned):
     assert np.array_equal(depth_to_uint16_mm(batch["observation.depth.kinect"][0]), depth)
 
 
+class _DepthSeen:
+    """A stand-in runtime that looks at the camera now and keeps the depth it is given."""
+
+    needs_image, active_skill = True, "perceive"
+
+    def __init__(self) -> None:
+        self.depth = None
+
+    def act(self, state, rgb, depth):
+        self.depth = depth
+        return np.zeros(13, np.float32)
+
+
+def test_packed_depth_of_a_dataset_batch_reaches_the_runtime_in_mm(learned):
+    """A batch of dataset items (depth packed, float (B, 3, H, W), as LeRobotDataset returns it) and one item alone:
+    the runtime gets the exact millimetres, values past int16 and 0 included."""
+    from oneshot_lerobot.bags.depth import pack_depth
+    from oneshot_lerobot.policies.oneshot import OneShotPolicy
+
+    depth = np.random.default_rng(1).integers(0, 65536, (2, 48, 64), dtype=np.uint16)
+    depth[:, 0, :2] = [0, 65535]
+    packed = torch.stack([torch.from_numpy(pack_depth(d)).permute(2, 0, 1).float() / 255 for d in depth])
+    policy = OneShotPolicy.from_pretrained(learned, config=None)
+    runtimes = [_DepthSeen(), _DepthSeen()]
+    policy._runtimes_for = lambda n: runtimes[:n]
+    image = torch.zeros(2, 3, 48, 64)
+    policy.select_action({"observation.state": torch.zeros(2, 20), "observation.images.kinect": image,
+                          "observation.depth.kinect": packed})
+    assert all(np.array_equal(r.depth, d) for r, d in zip(runtimes, depth))
+    policy.select_action({"observation.state": torch.zeros(20), "observation.images.kinect": image[0],
+                          "observation.depth.kinect": packed[1]})
+    assert np.array_equal(runtimes[0].depth, depth[1])
+
+
 def _quat_norms(action: np.ndarray) -> np.ndarray:
     return np.linalg.norm(action[:, 3:7], axis=1)
 

@@ -24,6 +24,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor
 
+from ...bags.depth import depth_to_mm
 from ...constants import ACTION, ACTION_DIM, OBS_STATE, POLICY_TYPE, STATE_DIM
 from . import processor_oneshot  # noqa: F401  (registers the pipeline steps the saved processors name)
 from .configuration_oneshot import OneShotConfig
@@ -42,7 +43,6 @@ from .policy_folder import (
 )
 
 BYTE_MAX = 255.0
-UINT16_MAX = 65535
 
 
 # ---------------------------------------------------------------------- observations -> runtime inputs
@@ -62,17 +62,10 @@ def image_to_hwc_uint8(image: Tensor | np.ndarray) -> np.ndarray:
 
 
 def depth_to_uint16_mm(depth: Tensor | np.ndarray) -> np.ndarray:
-    """One depth frame, (H, W) or (1, H, W), in mm (uint16, int16 as LeRobot datasets return it, int32, float)."""
-    arr = depth.detach().cpu().numpy() if isinstance(depth, Tensor) else np.asarray(depth)
-    if arr.ndim == 3:
-        arr = arr[0]
-    if arr.ndim != 2:
-        raise ValueError(f"a depth frame must be (H, W) or (1, H, W), got shape {arr.shape}")
-    if arr.dtype == np.uint16:
-        return np.ascontiguousarray(arr)
-    if arr.dtype == np.int16:
-        return np.ascontiguousarray(arr).view(np.uint16)
-    return np.clip(np.rint(arr), 0, UINT16_MAX).astype(np.uint16)
+    """One depth frame as uint16 mm (H, W), from what a batch carries under `observation.depth.<camera>`: mm
+    (H, W) or (1, H, W) (int32 from the depth unpack step, uint16 from an env, int16 from a legacy dataset), or the
+    packed RGB a dataset returns now (float (3, H, W) in [0, 1]). The codec is `bags.depth.depth_to_mm`'s."""
+    return depth_to_mm(depth)
 
 
 # ---------------------------------------------------------------------- the policy
@@ -167,10 +160,11 @@ class OneShotPolicy(PreTrainedPolicy):
 
         Reads `observation.state` (B, 20); the camera image `observation.images.<camera>` (B, 3, H, W) in [0, 1]
         only for the runtimes that look at it this step (`needs_image`: the first frames and visual servoing);
-        `observation.depth.<camera>` (mm) where the batch carries it.
+        `observation.depth.<camera>` where the batch carries it (mm, or packed RGB from a dataset: `bags/depth.py`).
         """
         state = batch[OBS_STATE]
-        if state.ndim == 1:
+        batched = state.ndim > 1  # then so is depth: (B, H, W) mm, or (B, 3, H, W) packed from a dataset
+        if not batched:
             state = state.unsqueeze(0)
         if state.shape[-1] != STATE_DIM:
             raise ValueError(f"{OBS_STATE} has {state.shape[-1]} values per row, the twin's state has {STATE_DIM}")
@@ -187,7 +181,8 @@ class OneShotPolicy(PreTrainedPolicy):
                                    f"has no {self.config.image_key}: keys are {sorted(batch)}")
                 rgb = image_to_hwc_uint8(images[b] if images.ndim == 4 else images)
                 if depths is not None:
-                    depth = depth_to_uint16_mm(depths[b] if depths.ndim >= 3 else depths)
+                    depth = depth_to_uint16_mm(depths[b] if depths.ndim == 4 or (batched and depths.ndim == 3)
+                                               else depths)
             actions[b] = runtime.act(states[b], rgb, depth)
         return torch.from_numpy(actions).to(state.device)
 

@@ -5,10 +5,12 @@ tensors, plus one step of our own: depth. `lerobot-eval`'s `preprocess_observati
 (uint8 images), `agent_pos` and `environment_state` from an env, so a uint16 depth map can reach a policy only
 packed into an RGB image; `OneShotDepthUnpackProcessorStep` turns such an image back into exact millimetres.
 
-Packing (lossless, 0..65535 mm): an image `pixels/<camera>_depth` of uint8 (H, W, 3) with
-  R = mm >> 8, G = mm & 0xFF, B = 0.
+Packing (lossless, 0..65535 mm; the codec the datasets store depth with, `bags/depth.py`): an image
+`pixels/<camera>_depth` of uint8 (H, W, 3) with
+  R = mm >> 8, G = mm & 0xFF, B = min(mm >> 4, 255) (a preview, ignored when unpacking).
 After `preprocess_observation` it is `observation.images.<camera>_depth`, float32 (B, 3, H, W) = byte / 255; the
-step rounds it back and writes `observation.depth.<camera>` (int32 mm, (B, H, W)), removing the packed image.
+step rounds it back (mm = 256 * round(255 * R) + round(255 * G)) and writes `observation.depth.<camera>` (int32 mm,
+(B, H, W)), removing the packed image.
 
 `lerobot-eval` overrides the steps named `device_processor` and `rename_observations_processor` of a saved
 preprocessor: both are present.
@@ -19,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import (
@@ -34,11 +35,11 @@ from lerobot.processor import (
 from lerobot.processor.converters import policy_action_to_transition, transition_to_policy_action
 from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 
+from ...bags.depth import BYTE_LEVELS, BYTE_MAX, HI, LO, pack_depth
 from .configuration_oneshot import DEFAULT_CAMERA, OneShotConfig, depth_key, image_key
 
 DEPTH_UNPACK_STEP = "oneshot_depth_unpack_processor"
 PACKED_DEPTH_SUFFIX = "_depth"  # camera "kinect" -> packed image "kinect_depth"
-BYTE_MAX = 255.0
 
 
 def packed_depth_camera(camera: str) -> str:
@@ -46,20 +47,16 @@ def packed_depth_camera(camera: str) -> str:
     return camera + PACKED_DEPTH_SUFFIX
 
 
-def pack_depth_rgb(depth_mm: np.ndarray) -> np.ndarray:
-    """uint16 depth (H, W) in mm -> uint8 (H, W, 3): high byte, low byte, 0 (lossless; see the module doc)."""
-    d = np.asarray(depth_mm, dtype=np.uint16)
-    out = np.zeros(d.shape + (3,), dtype=np.uint8)
-    out[..., 0] = d >> 8
-    out[..., 1] = d & 0xFF
-    return out
+#: uint16 depth (H, W) in mm -> uint8 (H, W, 3), as an env publishes it for `lerobot-eval`: the datasets' codec
+pack_depth_rgb = pack_depth
 
 
 def unpack_depth_rgb(packed: torch.Tensor) -> torch.Tensor:
-    """Packed depth as `preprocess_observation` gives it, float (..., 3, H, W) in [0, 1] -> int32 mm (..., H, W)."""
-    hi = torch.round(packed[..., 0, :, :] * BYTE_MAX).to(torch.int32)
-    lo = torch.round(packed[..., 1, :, :] * BYTE_MAX).to(torch.int32)
-    return hi * 256 + lo
+    """Packed depth as `preprocess_observation` gives it, float (..., 3, H, W) in [0, 1] -> int32 mm (..., H, W);
+    on the tensor's device, batched (`bags.depth.depth_to_mm` is the numpy one-frame form of the same formula)."""
+    hi = torch.round(packed[..., HI, :, :] * BYTE_MAX).to(torch.int32)
+    lo = torch.round(packed[..., LO, :, :] * BYTE_MAX).to(torch.int32)
+    return hi * BYTE_LEVELS + lo
 
 
 @dataclass
