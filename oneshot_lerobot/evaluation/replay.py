@@ -343,6 +343,11 @@ def first_divergence(curves: dict[str, np.ndarray], bounds: dict[str, float] = D
     return int(hits[0]) if hits.size else None
 
 
+def stored(rewards: np.ndarray) -> np.ndarray:
+    """Replayed rewards as the dataset stores them (float32 `next.reward`), so equal means bit-identical."""
+    return rewards.astype(np.float32).astype(np.float64)
+
+
 def episode_report(rec: RecordedEpisode, out: ReplayOutcome) -> dict[str, Any]:
     """The comparison of one episode: maxima and medians of each curve, the first divergence and its skill, masses
     recorded vs replayed."""
@@ -361,8 +366,10 @@ def episode_report(rec: RecordedEpisode, out: ReplayOutcome) -> dict[str, Any]:
               for name, value in rec.recorded.items() if name in replayed}
     reward = None
     if rec.rewards is not None:
-        reward = {"recorded_sum_g": float(rec.rewards.sum()), "replayed_sum_g": float(out.rewards.sum()),
-                  "max_abs_difference_g": float(np.max(np.abs(out.rewards - rec.rewards))) if len(rec.rewards) else 0.0}
+        replayed_rewards = stored(out.rewards)
+        reward = {"recorded_sum_g": float(rec.rewards.sum()), "replayed_sum_g": float(replayed_rewards.sum()),
+                  "max_abs_difference_g": float(np.max(np.abs(replayed_rewards - rec.rewards)))
+                  if len(rec.rewards) else 0.0}
     return {
         "episode_index": rec.index, "kind": rec.kind, "seed": rec.seed, "n_balls": rec.n_balls,
         "frames": int(len(rec.actions)), "steps_replayed": out.steps, "prefix_steps": int(len(rec.prefix_actions)),
@@ -372,7 +379,7 @@ def episode_report(rec: RecordedEpisode, out: ReplayOutcome) -> dict[str, Any]:
         "first_divergent_time_s": None if first is None else round(first / rec.fps, 4),
         "skill_at_divergence": skill, "masses_g": masses, "reward": reward,
         "exact": bool(np.array_equal(rec.states, out.states)
-                      and (rec.rewards is None or np.array_equal(rec.rewards, out.rewards))),
+                      and (rec.rewards is None or np.array_equal(rec.rewards, stored(out.rewards)))),
         "terminated": out.terminated, "truncated": out.truncated, "wall_s": round(out.wall_s, 2),
     }, curves
 

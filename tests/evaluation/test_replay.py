@@ -174,6 +174,12 @@ def test_a_demonstration_replays_as_the_robot_following_the_tracked_tool(tmp_pat
     assert follow["max_pos_m"] >= follow["median_pos_m"]
     assert ep["twin"]["n_balls"] == 40 and ep["twin"]["n_balls_from"] == "ground truth"
     assert {"transferred_g", "spilled_g"} <= set(ep["masses_g"])
-    assert ep["masses_g"]["transferred_g"]["person"] > 0.0
+    import pandas as pd
+
+    (data,) = sorted((dataset / "data").rglob("*.parquet"))
+    masses = pd.read_parquet(data, columns=["ground_truth.masses"])["ground_truth.masses"]
+    names = info["features"]["ground_truth.masses"]["names"]
+    person_g = 1000 * float(masses.iloc[-1][names.index("target")])
+    assert ep["masses_g"]["transferred_g"]["person"] == pytest.approx(person_g, abs=1e-3)
     assert ep["vs_person"] is not None and ep["vs_person"]["median_pos_m"] < 0.03
     assert (out / "replay.png").stat().st_size > 10_000

@@ -63,8 +63,11 @@ def test_the_trial_dataset_is_a_lerobot_dataset_with_one_episode_per_trial(tuned
     ds = LeRobotDataset("local/oneshot_selfeval", root=root)
     assert ds.meta.total_episodes == TRIALS
     steps = [t["steps"] for t in read_selfeval_meta(root)["trials"]]
-    weighing = int(round(WEIGH_S * CONTROL_RATE))  # the steps held still to weigh are not policy steps
-    assert ds.meta.total_frames == sum(steps) - TRIALS * weighing > 0
+    weighing = int(round(WEIGH_S * CONTROL_RATE))  # the steps held still to weigh are frames too (skill "weigh")
+    assert ds.meta.total_frames == sum(steps) > TRIALS * weighing
+    vocab = read_selfeval_meta(root)["skill_vocabulary"]
+    skills = [int(ds[i]["skill.index"]) for i in range(steps[0])]
+    assert sum(1 for k in skills if vocab[k] == "weigh") == weighing and vocab[skills[-1]] == "weigh"
     assert ds[0]["action"].shape[-1] == 13
 
 
