@@ -32,6 +32,7 @@ import numpy as np
 
 from ..constants import (
     ACTION,
+    ACTION_NAMES,
     COACH_META_FILE,
     EVAL_META_FILE,
     OBS_STATE,
@@ -166,6 +167,11 @@ def load_recorded(root: str | Path, episode: int) -> RecordedEpisode:
         if name not in entry:
             raise ReplayError(f"{root / META_FILES[kind]}: episode {episode} has no {name!r}: the twin cannot be "
                               "rebuilt without it")
+    for key, names in ((ACTION, ACTION_NAMES), (OBS_STATE, STATE_NAMES)):
+        shape = tuple(info.features.get(key, {}).get("shape") or ())
+        if shape != (len(names),):
+            raise ReplayError(f"{root}: {key} has shape {shape or 'none'}, the twin's is ({len(names)},): a dataset "
+                              f"from another robot (robot_type {info.robot_type!r}) cannot be replayed on this twin")
     columns = [OBS_STATE, ACTION, SKILL_INDEX] + ([REWARD] if kind == "eval" else [])
     try:
         table = load_episode_table(root, episode, columns, meta=info)

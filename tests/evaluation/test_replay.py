@@ -105,6 +105,7 @@ def _edit_meta(root: Path, edit) -> None:
     ("no_replay_meta", "no 'replay' entry"),
     ("no_seed", "has no 'seed'"),
     ("foreign_dataset", "not one this project wrote"),
+    ("another_robot", "from another robot"),
 ])
 def test_bad_input_is_one_line_and_exit_2(evaluated, tmp_path, case, fragment):
     dataset = tmp_path / "ds"
@@ -122,6 +123,11 @@ def test_bad_input_is_one_line_and_exit_2(evaluated, tmp_path, case, fragment):
         _edit_meta(dataset, lambda d: d["episodes"][0].pop("seed"))
     elif case == "foreign_dataset":
         (dataset / "meta" / "eval.json").unlink()
+    elif case == "another_robot":
+        info = dataset / "meta" / "info.json"
+        data = json.loads(info.read_text())
+        data["features"]["action"]["shape"] = [14]
+        info.write_text(json.dumps(data))
     proc = _run("replay", "--dataset", str(dataset), "--out", str(tmp_path / "out"), *args, "--quiet")
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     lines = proc.stderr.strip().splitlines()
