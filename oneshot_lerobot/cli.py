@@ -30,7 +30,8 @@ OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "
                  "replay")
 # Verbs that read a folder where a hub repo id (NS/NAME[@REVISION]) may stand instead: verb -> (argument, kind). The
 # repo is fetched into the hub cache before the verb goes offline (hub.resolve_repo).
-REPO_ARGS = {"eval": ("policy", "policy"), "learn": ("dataset", "dataset")}
+REPO_ARGS = {"eval": ("policy", "policy"), "learn": ("dataset", "dataset"), "self-eval": ("policy", "policy"),
+             "coach": ("policy", "policy"), "replay": ("dataset", "dataset")}
 COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials")
 
 

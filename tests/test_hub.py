@@ -441,7 +441,23 @@ def test_push_and_pull_are_not_offline_verbs_and_eval_and_learn_take_repo_ids():
     from oneshot_lerobot import cli
 
     assert not {"push", "pull"} & set(cli.OFFLINE_VERBS)
-    assert cli.REPO_ARGS == {"eval": ("policy", "policy"), "learn": ("dataset", "dataset")}
+    assert cli.REPO_ARGS == {"eval": ("policy", "policy"), "learn": ("dataset", "dataset"),
+                             "self-eval": ("policy", "policy"), "coach": ("policy", "policy"),
+                             "replay": ("dataset", "dataset")}
+
+
+def test_cli_replay_of_a_dataset_repo(hub, dataset, tmp_path):
+    """`oneshot replay --dataset NS/NAME@REV` replays the hub cache's copy of that version."""
+    from oneshot_lerobot import hub as oh
+
+    oh.push(dataset, "ns/replay-me")
+    out = tmp_path / "replay"
+    proc = oneshot(cli_env(hub, tmp_path / "home"), "replay", "--dataset", "ns/replay-me@v3.0", "--out", str(out),
+                   "--quiet", timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "fetched into the hub cache" in proc.stdout and "demonstration episode(s)" in proc.stdout
+    report = json.loads((out / "replay_report.json").read_text())
+    assert report["kind"] == "demo" and "hub" in report["dataset"]
 
 
 def test_cli_learn_from_a_dataset_repo_names_it_in_the_lineage(hub, dataset, tmp_path):
