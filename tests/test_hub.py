@@ -499,3 +499,20 @@ def test_dataset_cards_summarise_the_metadata_of_each_kind(dataset, tmp_path, me
     for fragment in (*fragments, "- an extra line", "ns/kind"):
         assert fragment in card
     oh.check_card_locally(card)
+
+
+def test_lerobot_eval_runs_a_pushed_policy_by_repo_id(hub, learned, tmp_path):
+    """LeRobot's own `lerobot-eval --policy.path=NS/NAME` downloads the pushed policy from the hub and runs it."""
+    from oneshot_lerobot import hub as oh
+
+    oh.push(learned, "ns/for-lerobot-eval")
+    out = tmp_path / "eval"
+    env = cli_env(hub, tmp_path / "home", HF_HUB_OFFLINE="0")
+    cmd = [str(Path(sys.executable).with_name("lerobot-eval")), "--policy.path=ns/for-lerobot-eval",
+           "--env.type=oneshot_scooping", "--env.discover_packages_path=oneshot_lerobot", "--env.episode_length=30",
+           "--env.n_balls=20", "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
+           f"--output_dir={out}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO_ROOT, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads((out / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
+    assert (tmp_path / "home" / "hub" / "models--ns--for-lerobot-eval").is_dir()
