@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ from oneshot_lerobot.constants import (
 from tests.conftest import REPO_ROOT
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
-VIZ = REPO_ROOT / ".venv" / "bin" / "lerobot-dataset-viz"
+VIZ = Path(sys.executable).parent / "lerobot-dataset-viz"  # the venv running the tests
 REENCODE_MAX_MEAN_ABS = 3.0  # grey levels: the video is decoded and re-encoded (lossy AV1), not shifted in time
 POSE = len(TOOL_POSE_NAMES)  # the state, and the pose part of the action
 
