@@ -60,9 +60,12 @@ class SkillGains:
     SPEED_SCALE: float = 1.0  # every skill's duration is divided by this
     SCOOP_TIME_SCALE: float = 1.5  # the robot drags slower than the person did: the balls have time to flow in
     SCOOP_PUSH_FORCE: float = 10.0  # N, F_d along the scoop's motion while it moves through the bed
-    SCOOP_SURFACE_FOLLOW: float = 1.0  # share of the bed's measured rise (vs the demonstration's) the scoop's path
-    # follows: it keeps the demonstrated depth below the surface, so a fuller bed does not fill it more (the fill is
-    # ~13 g per mm of depth on the twin; 270-330 balls move the surface ~+-1 mm); 0: as demonstrated
+    SCOOP_SURFACE_FOLLOW: float = 0.0  # share of the bed's measured rise (vs the demonstration's) the scoop's path
+    # follows (1: the demonstrated depth below the surface; 0: the demonstrated height, the default). Off: at 1.0 a
+    # fuller bed filled the scoop *less* (demo seed 0's policy, trial beds of 289-316 balls: median 31 g followed vs 49 g
+    # not; demo seed 404's: 0-8 g vs 12 g), and self-evaluation learned from those trials to fail (make demo: 0/6 after
+    # self-evaluation; benchmarks/selfeval.py demo 404: 0% vs 65%). It narrowed one coached policy's spread (sd 16.9 ->
+    # 7.8 g on 8 beds), so it stays a gain a policy config may set
     SCOOP_SURFACE_LIMIT: float = 0.015  # m: the most the scoop's path is moved for the surface
     SCOOP_FLOOR_CLEARANCE: float = 0.005  # m: a scoop lowered for a low bed keeps its lowest point this far above the
     # source container's floor (or as demonstrated, where that was lower)

@@ -133,11 +133,16 @@ def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(fol
     assert None not in measured and measured[1] - measured[0] > 0.002  # 60 more balls: millimetres higher
     thin = runtimes[0].world.demo_bed_surface_m
     assert thin is not None and thin < MIN_BED_SURFACE and runtimes[1].world.surface_shift(limit) == 0.0
-    paths = []
+    import dataclasses
+
+    paths, unmoved = [], []
     for rt in runtimes:
         rt.world.demo_bed_surface_m = measured[0]
         scoop = next(s for s in rt.skills if s.name == "scoop")
+        unmoved.append(scoop.world_path(rt.ctx)[0])  # the default gains keep the demonstrated height
+        rt.ctx.gains = dataclasses.replace(rt.ctx.gains, SCOOP_SURFACE_FOLLOW=1.0)
         paths.append(scoop.world_path(rt.ctx)[0])
+    assert np.array_equal(unmoved[0], unmoved[1]) and SkillGains().SCOOP_SURFACE_FOLLOW == 0.0
     rise = runtimes[1].world.surface_shift(limit)
     assert rise == pytest.approx(min(measured[1] - measured[0], limit))
     assert paths[1][:, 2] - paths[0][:, 2] == pytest.approx(np.full(len(paths[0]), rise), abs=1e-9)
