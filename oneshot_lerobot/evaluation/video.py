@@ -52,7 +52,9 @@ class EpisodeVideo:
         for packet in self._stream.encode():
             self._container.mux(packet)
         self._container.close()
-        self._container = None
+        # libx264 prints its statistics when its context is freed, i.e. when the stream object goes: drop it now,
+        # while FFmpeg is quiet (LeRobot's encoder threads may turn its logging back up later)
+        self._container = self._stream = None
 
     def __enter__(self) -> EpisodeVideo:
         return self
