@@ -181,7 +181,7 @@ def _write_episode(root: Path, repo_id: str, src, task: str, state: np.ndarray, 
 
     from .dataset_io.writing import ImageStats, stop_dataset_writers, wait_for_encoder, write_image_stats
     from .evaluation.rollout_dataset import DEFAULT_VCODEC
-    from .perception.frames import iter_rgbd
+    from .perception.frames import iter_rgb
 
     height, width = src.meta.features[src.rgb_key]["shape"][:2]
     rgb_key = image_key(src.camera)
@@ -190,7 +190,7 @@ def _write_episode(root: Path, repo_id: str, src, task: str, state: np.ndarray, 
                                robot_type=src.meta.robot_type, use_videos=True, vcodec=DEFAULT_VCODEC,
                                streaming_encoding=True)
     try:
-        for t, rgb, _depth in iter_rgbd(src):
+        for t, rgb in iter_rgb(src):
             stats.add(rgb)
             wait_for_encoder(ds)  # back-pressure: never let LeRobot drop a frame
             ds.add_frame({

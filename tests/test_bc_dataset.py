@@ -213,15 +213,15 @@ def test_a_failure_while_writing_leaves_neither_output(demo, tmp_path, monkeypat
     from oneshot_lerobot.learn import learn
     from oneshot_lerobot.perception import frames
 
-    real = frames.iter_rgbd
+    real = frames.iter_rgb  # the frames the writer encodes
 
     def fails_midway(src):
-        for i, rgb, depth in real(src):
+        for i, rgb in real(src):
             if i == 10:
                 raise OSError("disk full (injected)")
-            yield i, rgb, depth
+            yield i, rgb
 
-    monkeypatch.setattr(frames, "iter_rgbd", fails_midway)
+    monkeypatch.setattr(frames, "iter_rgb", fails_midway)
     with pytest.raises(OSError, match="injected"):
         learn(demo, tmp_path / "policy", poses="ground_truth", bc_dataset=tmp_path / "bc", progress=False)
     assert list(tmp_path.iterdir()) == []

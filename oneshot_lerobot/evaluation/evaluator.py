@@ -47,6 +47,33 @@ class EvalResult:
         return summary_lines(self.info, self.out)
 
 
+CONTAINER_ROLES = ("source", "target")
+
+
+class UntrackedContainer(LookupError):
+    """A container with no tracked (x, y) to place the twin's at."""
+
+    def __init__(self, role: str) -> None:
+        super().__init__(role)
+        self.role = role
+
+
+def place_containers(cfg, tracks: dict[str, np.ndarray]):
+    """`cfg` with each container at the median (x, y) of its tracked poses (rows x y z ...; NaN where lost), rounded
+    to the micrometre; `UntrackedContainer` for one never seen."""
+    import dataclasses
+
+    placed = {}
+    for role in CONTAINER_ROLES:
+        track = tracks.get(role)
+        if track is None or track.ndim != 2 or track.shape[1] < 2 or not np.isfinite(track[:, :2]).any():
+            raise UntrackedContainer(role)
+        xy = np.nanmedian(np.asarray(track, dtype=float)[:, :2], axis=0)
+        placed[role] = dataclasses.replace(getattr(cfg, role), position=(round(float(xy[0]), 6),
+                                                                         round(float(xy[1]), 6)))
+    return cfg.replace(**placed)
+
+
 def nominal_twin(policy_dir: Path):
     """The twin as the demonstration saw it: containers at the median of the demo's tracked poses (x, y), the camera
     of the demo (size and focal lengths from `camera.json`, so the policy perceives with the model it learned)."""
@@ -60,18 +87,12 @@ def nominal_twin(policy_dir: Path):
         raise EvalError(f"{policy_dir} is not a policy folder (no {pf.TRACKED_POSES_FILE}): pass the folder "
                         "`oneshot learn` wrote (e.g. out/demo/policy)")
     tracks = pf.tracked_objects(pf.read_tracked_poses(policy_dir))
-    cfg = TwinConfig()
-    positions = {}
-    for name in ("source", "target"):
-        track = tracks.get(name)
-        if track is None or track.ndim != 2 or track.shape[1] < 2 or not np.isfinite(track[:, :2]).any():
-            raise EvalError(f"{poses_path}: no tracked pose of the {name} container ({pf.OBJECT_PREFIX}{name}): the "
-                            "demo's container positions are unknown; re-run `oneshot learn` on a demo where both are "
-                            "seen")
-        xy = np.nanmedian(np.asarray(track, dtype=float)[:, :2], axis=0)
-        positions[name] = (round(float(xy[0]), 6), round(float(xy[1]), 6))
-    cfg = cfg.replace(source=dataclasses.replace(cfg.source, position=positions["source"]),
-                      target=dataclasses.replace(cfg.target, position=positions["target"]))
+    try:
+        cfg = place_containers(TwinConfig(), tracks)
+    except UntrackedContainer as exc:
+        raise EvalError(f"{poses_path}: no tracked pose of the {exc.role} container ({pf.OBJECT_PREFIX}{exc.role}): "
+                        "the demo's container positions are unknown; re-run `oneshot learn` on a demo where both are "
+                        "seen") from None
     if (policy_dir / pf.CAMERA_FILE).is_file():
         cam = pf.read_camera(policy_dir)
         try:

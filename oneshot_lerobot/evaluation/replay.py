@@ -318,7 +318,8 @@ def run_replay(job: ReplayJob) -> ReplayOutcome:
 # ---------------------------------------------------------------------------------------------- comparing
 def quaternion_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Angle (rad) between quaternions row by row (q and -q are the same turn). From the chord between them, not
-    arccos of their dot product: exactly 0 for equal rows, and accurate for small angles."""
+    arccos of their dot product as `geometry.rotation_angle` (which the skills and the env use, so its rounding is part
+    of their behaviour): exactly 0 for equal rows, where arccos reads ~1e-8 rad, and accurate for small angles."""
     a = a / np.linalg.norm(a, axis=-1, keepdims=True)
     b = b / np.linalg.norm(b, axis=-1, keepdims=True)
     chord = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
@@ -491,7 +492,7 @@ def side_by_side(rec: RecordedEpisode, replayed_mp4: bytes, path: Path) -> bool:
 
     from .video import EpisodeVideo
 
-    recorded_frames = _recorded_rgb(rec) if rec.has_video else None
+    recorded_frames = recorded_rgb(rec.root, rec.index) if rec.has_video else None
     with av.open(io.BytesIO(replayed_mp4)) as container, EpisodeVideo(path, fps=rec.fps) as video:
         for frame in container.decode(video=0):
             right = frame.to_ndarray(format="rgb24")
@@ -505,10 +506,11 @@ def side_by_side(rec: RecordedEpisode, replayed_mp4: bytes, path: Path) -> bool:
         return video.frames > 0
 
 
-def _recorded_rgb(rec: RecordedEpisode):
-    from ..perception.frames import episode_source, iter_rgbd
+def recorded_rgb(root: str | Path, episode: int):
+    """The camera frames an episode of the dataset at `root` recorded, in order (for the side-by-side videos)."""
+    from ..perception.frames import episode_source, iter_rgb
 
-    for _, rgb, _ in iter_rgbd(episode_source(rec.root, rec.index)):
+    for _, rgb in iter_rgb(episode_source(root, episode)):
         yield rgb
 
 

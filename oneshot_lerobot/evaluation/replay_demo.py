@@ -28,6 +28,7 @@ from .replay import (
     ReplayError,
     ReplayResult,
     parse_episodes,
+    recorded_rgb,
 )
 from .replay import quaternion_angle as _angle
 
@@ -105,7 +106,6 @@ class DemoReplayResult(ReplayResult):
 
 def replay_demo_episode(root: Path, episode: int, *, video_path: Path | None = None) -> tuple[dict, dict]:
     """Track, segment and replay one demonstration episode; (its report, its per-frame curves)."""
-    import dataclasses
 
     from ..constants import JOINT_NAMES
     from ..learn import (
@@ -124,6 +124,7 @@ def replay_demo_episode(root: Path, episode: int, *, video_path: Path | None = N
     from ..skills.runtime import _bridge, replay_actions
     from ..twin.config import TwinConfig
     from ..twin.env import RENDER_ON_REQUEST, make_env
+    from .evaluator import UntrackedContainer, place_containers
 
     try:
         ep = load_episode(root, episode)
@@ -135,20 +136,15 @@ def replay_demo_episode(root: Path, episode: int, *, video_path: Path | None = N
     labels = infer_skills(tool, containers, geometry, ep.fps, SkillClassifier.train()).frame_labels()
     actions = replay_actions(tool)
     person_masses = _truth_masses(ep)
-    cfg = TwinConfig()
-    placed = {}
-    for role in ("source", "target"):
-        track = containers.get(role)
-        if track is None or not np.isfinite(track[:, :2]).any():
-            raise ReplayError(f"{root}: episode {episode}: the {role} container is never tracked: the twin cannot "
-                              "place it")
-        xy = np.nanmedian(track[:, :2], axis=0)
-        placed[role] = dataclasses.replace(getattr(cfg, role), position=(round(float(xy[0]), 6),
-                                                                          round(float(xy[1]), 6)))
+    try:
+        cfg = place_containers(TwinConfig(), containers)
+    except UntrackedContainer as exc:
+        raise ReplayError(f"{root}: episode {episode}: the {exc.role} container is never tracked: the twin cannot "
+                          "place it") from None
     n_balls = cfg.n_balls
     if person_masses is not None:
         n_balls = max(1, int(round(sum(person_masses[0].values()) / GRAMS_PER_KG / cfg.ball_mass)))
-    cfg = cfg.replace(n_balls=n_balls, **placed)
+    cfg = cfg.replace(n_balls=n_balls)
     env = make_env(cfg, container_shift=0.0, max_episode_steps=len(actions) + SETTLE_STEPS + 1,
                    render_policy=RENDER_ON_REQUEST)
     twin = env.unwrapped
@@ -161,7 +157,7 @@ def replay_demo_episode(root: Path, episode: int, *, video_path: Path | None = N
             from .video import EpisodeVideo
 
             video = EpisodeVideo(video_path, fps=ep.fps)
-            person = _person_frames(root, episode)
+            person = recorded_rgb(root, episode)
         for t, action in enumerate(actions):
             obs, _, _, _, info = env.step(action)
             achieved[t] = obs["agent_pos"][7:14]
@@ -194,8 +190,8 @@ def replay_demo_episode(root: Path, episode: int, *, video_path: Path | None = N
     report: dict[str, Any] = {
         "episode_index": episode, "kind": "demo", "frames": len(actions), "fps": ep.fps,
         "twin": {"n_balls": n_balls, "n_balls_from": "ground truth" if person_masses is not None else "default",
-                 "bed_seed": BED_SEED, "source_xy_m": list(placed["source"].position),
-                 "target_xy_m": list(placed["target"].position)},
+                 "bed_seed": BED_SEED, "source_xy_m": list(cfg.source.position),
+                 "target_xy_m": list(cfg.target.position)},
         "following": {"median_pos_m": float(np.median(pos_err)), "max_pos_m": float(pos_err.max()),
                       "median_angle_rad": float(np.median(ang_err)), "max_angle_rad": float(ang_err.max()),
                       "bounds": FOLLOW_BOUNDS, "frames_off": int(off.sum()), "first_off_frame": first,
@@ -244,13 +240,6 @@ def _per_skill(err: np.ndarray, labels: list[str]) -> dict[str, float]:
     for e, label in zip(err, labels):
         out.setdefault(label or "-", []).append(float(e))
     return {k: float(np.median(v)) for k, v in out.items()}
-
-
-def _person_frames(root: Path, episode: int):
-    from ..perception.frames import episode_source, iter_rgbd
-
-    for _, rgb, _ in iter_rgbd(episode_source(root, episode)):
-        yield rgb
 
 
 def _plot(path: Path, curves: list[dict]) -> Path:

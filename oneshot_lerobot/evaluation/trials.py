@@ -218,8 +218,7 @@ def run_trial(job: TrialJob) -> TrialResult:
             if video is not None:
                 video.add(env.render())
             if trace is not None:
-                trace.append({"step": twin._steps, "skill": skill, "action": action.copy(),
-                              "state": state, "mass": dict(mass), "reward": float(reward)})
+                trace.append(_trace_row(twin._steps, skill, action, state, mass, reward))
             if capture_now and captured is None:
                 captured = _pack(twin.get_state(), runtime.get_state(),
                                  {"seed": job.seed, "n_balls": job.n_balls, "skill": runtime.skills[capture_index].name,
@@ -265,6 +264,14 @@ def run_trial(job: TrialJob) -> TrialResult:
     return result
 
 
+def _trace_row(step: int, skill: str | None, action: np.ndarray, state: np.ndarray, mass: dict,
+               reward: float) -> dict[str, Any]:
+    """One step of TrialResult.trace: the action, the state it was chosen from (frame t of a LeRobot episode), the
+    active skill, and the masses and reward that followed."""
+    return {"step": step, "skill": skill, "action": action.copy(), "state": state, "mass": dict(mass),
+            "reward": float(reward)}
+
+
 WEIGH_SKILL = "weigh"  # the trace's skill name for the still hold after stop_skill
 WEIGH_READ_SHARE = 0.5  # the last half of the hold is read: the F/T filter has settled by then
 
@@ -285,8 +292,8 @@ def _weigh(env, runtime, obs, info, hold_s: float, trace: list[dict[str, Any]] |
         state = obs["agent_pos"].copy()
         obs, reward, terminated, truncated, info = env.step(action)
         if trace is not None:
-            trace.append({"step": env.unwrapped._steps, "skill": WEIGH_SKILL, "action": action.copy(), "state": state,
-                          "mass": dict(info["ground_truth"]["mass"]), "reward": float(reward)})
+            trace.append(_trace_row(env.unwrapped._steps, WEIGH_SKILL, action, state, info["ground_truth"]["mass"],
+                                    reward))
         runtime.payload.update(RobotState.from_vector(obs["agent_pos"]))
         readings.append(runtime.payload.mass)
         if terminated or truncated:

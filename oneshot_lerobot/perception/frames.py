@@ -90,6 +90,11 @@ def iter_rgbd(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray, np.ndarray]
         yield i, rgb, _decode_depth(src, i, depth_bytes[i])
 
 
+def iter_rgb(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray]]:
+    """(frame index, RGB uint8 (H, W, 3)) for every frame of the episode, without decoding the depth."""
+    yield from _iter_video(src)
+
+
 def iter_depth(src: EpisodeSource) -> Iterator[tuple[int, np.ndarray]]:
     """(frame index, depth uint16 mm (H, W)) for every frame of the episode, without decoding the video."""
     for i, raw in enumerate(_depth_bytes(src)):
