@@ -62,6 +62,7 @@ ROLLOUTS_DIR = f"{pf.SELFEVAL_DIR}/rollouts"
 TRIAL_SEED_BASE = 500_000  # trial seeds stay clear of the eval suites' episode seeds (1000 + i)
 TRIAL_SEEDS_PER_RUN_SEED = 10_000
 SCOOP = "scoop"
+DEPTH_TABLE_SUFFIX = "_depth"  # qtables/scoop_<class>_depth.*: the entry's depth decision, beside the pitch table
 PLOTS = {"learning": "learning.png", "pitch": "pitch_profiles.png"}
 
 
@@ -82,7 +83,7 @@ class SelfEvalResult:
             f"s* = {1000 * r['goal']['s_star_kg']:.1f} g (perceived {1000 * r['goal_kg']:.1f} g; reached when "
             f"weighed at least {1000 * r['goal']['filled_at_kg']:.1f} g)",
             f"base profile (rad): {np.round(r['base_offsets'], 3).tolist()}; greedy: "
-            f"{np.round(r['greedy_offsets'], 3).tolist()}",
+            f"{np.round(r['greedy_offsets'], 3).tolist()}, depth {1000 * r['greedy_depth_offset_m']:+.0f} mm",
             f"first {s['window']} trials: s* reached {s['first_reached']}, scoop F/T work median "
             f"{s['first_ft_work_j']:.3f} J, weighed {s['first_weighed_g']:.1f} g",
             f"last {s['window']} trials:  s* reached {s['last_reached']}, scoop F/T work median "
@@ -153,16 +154,31 @@ def trial_seed(seed: int, trial: int) -> int:
     return TRIAL_SEED_BASE + seed * TRIAL_SEEDS_PER_RUN_SEED + trial
 
 
-def scoop_trial_job(folder: Path, twin, suite: EvalSuite, seed: int, offsets, *, trace: bool = False):
-    """One self-evaluation trial: approach -> scoop (with these `orientation_offsets`) -> retract on the episode
-    `seed` draws from `suite`, then the tool held still WEIGH_S and weighed. Anything that compares profiles the
-    way self-evaluation judges them (the effort benchmark) builds its trials here."""
+def scoop_tunables(offsets, depth_offset_m: float = 0.0) -> dict[str, Any]:
+    """The scoop's tunables for a profile: its `orientation_offsets`, and its `depth_offset` where not 0."""
+    tunables: dict[str, Any] = {"orientation_offsets": [float(v) for v in offsets]}
+    if depth_offset_m:
+        tunables["depth_offset"] = float(depth_offset_m)
+    return tunables
+
+
+def scoop_trial_job(folder: Path, twin, suite: EvalSuite, seed: int, offsets, depth_offset_m: float = 0.0, *,
+                    trace: bool = False):
+    """One self-evaluation trial: approach -> scoop (with these `orientation_offsets` and `depth_offset`) ->
+    retract on the episode `seed` draws from `suite`, then the tool held still WEIGH_S and weighed. Anything that
+    compares profiles the way self-evaluation judges them (the effort benchmark) builds its trials here."""
     from .trials import TrialJob
 
     return TrialJob(str(folder), twin, seed=seed, n_balls=suite.ball_count_for(seed),
                     container_shift_m=suite.container_shift_m, stop_skill="retract",
-                    tunables={SCOOP: {"orientation_offsets": list(offsets)}}, weigh_s=WEIGH_S, trace=trace,
+                    tunables={SCOOP: scoop_tunables(offsets, depth_offset_m)}, weigh_s=WEIGH_S, trace=trace,
                     max_steps=suite.max_episode_steps)
+
+
+def tuned_scoop(spec, offsets, depth_offset_m: float):
+    """The scoop spec with the learned profile: its offsets, and its depth where not the demonstrated one."""
+    out = spec.with_tunable("orientation_offsets", tuple(offsets))
+    return out.with_tunable("depth_offset", float(depth_offset_m)) if depth_offset_m else out
 
 
 def _scoop_entry(result, index: int) -> dict:
@@ -223,20 +239,22 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
                 jobs = []
                 for t in batch:
                     s = trial_seed(seed, t)
-                    jobs.append(scoop_trial_job(folder, twin, suite, s, learner.offsets(chosen[t]), trace=True))
+                    jobs.append(scoop_trial_job(folder, twin, suite, s, learner.offsets(chosen[t].actions),
+                                                learner.depth_offset(chosen[t].depth), trace=True))
                 for t, result in zip(batch, session.run(jobs)):
                     entry = _scoop_entry(result, index)
-                    record = TrialRecord(t, tuple(int(a) for a in chosen[t]),
+                    record = TrialRecord(t, chosen[t].actions,
                                          tuple(float(w) for w in entry["ft_work_per_waypoint_j"]),
                                          float(result.weighed_kg if result.weighed_kg is not None else 0.0),
-                                         float(result.joint_work_j))
+                                         float(result.joint_work_j), chosen[t].depth)
                     rewards = learner.update(record)
                     records.append(record)
-                    greedy_history.append([int(a) for a in learner.greedy()])
+                    greedy_history.append(learner.greedy_decisions())
                     reached = learner.reached(record)
                     per_trial.append({
                         **record.to_json(), "seed": result.seed, "n_balls": result.n_balls,
-                        "offsets_rad": list(learner.offsets(record.actions)), "epsilon": settings.epsilon(t),
+                        "offsets_rad": list(learner.offsets(record.actions)),
+                        "depth_offset_m": learner.depth_offset(record.depth_action), "epsilon": settings.epsilon(t),
                         "reward": float(rewards.sum()), "rewards": [float(r) for r in rewards],
                         "ft_work_j": float(entry["ft_work_j"]), "reached": bool(reached),
                         "scoop_outcome": entry.get("outcome"), "steps": result.steps,
@@ -245,7 +263,9 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
                         "greedy_after": greedy_history[-1], "wall_s": round(result.wall_s, 2)})
                     traces.append(result.trace or [])
                     bar.set_postfix_str(f"trial {t} reward {rewards.sum():+.2f} effort {entry['ft_work_j']:.3f} J "
-                                        f"eps {settings.epsilon(t):.2f} scooped {1000 * record.weighed_kg:.0f} g")
+                                        f"eps {settings.epsilon(t):.2f} depth "
+                                        f"{1000 * learner.depth_offset(record.depth_action):+.0f} mm "
+                                        f"scooped {1000 * record.weighed_kg:.0f} g")
                     bar.update(1)
     finally:
         bar.close()
@@ -254,16 +274,16 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     efforts = [p["ft_work_j"] for p in per_trial]
     report = _report(folder, out, trials, bootstrap, seed, settings, learner, base, greedy, rft, goal, goal_kg,
                      per_trial, efforts, greedy_history, suite, runner)
-    tuned = sequence.replace_skill(index, spec.with_tunable("orientation_offsets", greedy))
+    tuned = sequence.replace_skill(index, tuned_scoop(spec, greedy, learner.greedy_depth_offset()))
     name = qtable_name(folder, spec)
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         shutil.rmtree(staging / pf.SELFEVAL_DIR, ignore_errors=True)
         pf.write_skill_sequence(staging, tuned)
-        artefact = _artefact(learner, index, name, settings, bootstrap, base, goal_kg, seed, trials,
-                             (out / ROLLOUTS_DIR).resolve())  # where the trial dataset will be once renamed
-        artefact.save(staging, overwrite=True)
+        for artefact in _artefacts(learner, index, name, settings, bootstrap, base, goal_kg, seed, trials,
+                                   (out / ROLLOUTS_DIR).resolve()):  # where the trial dataset will be once renamed
+            artefact.save(staging, overwrite=True)
         meta = {"format": SELFEVAL_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
                 "skill_index": index, "qtable": name, "settings": settings.to_json(), "bootstrap": bootstrap,
                 "base_offsets": list(base), "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "seed": seed,
@@ -275,7 +295,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         report["wall_s"] = round(time.perf_counter() - t0, 1)
         plot_learning(staging / pf.SELFEVAL_DIR / PLOTS["learning"], per_trial, learner.goal)
         _plot_pitch(staging / pf.SELFEVAL_DIR / PLOTS["pitch"], spec, goal, base if bootstrap == "rft" else None,
-                    greedy, calibration)
+                    greedy, calibration, learner.greedy_depth_offset())
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         from ..learn import _write_lerobot_files
 
@@ -283,21 +303,38 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     return SelfEvalResult(out, report)
 
 
-def _artefact(learner: ScoopQLearner, index: int, name: str, settings: QSettings, bootstrap: str, base, goal_kg: float,
-              seed: int, trials: int, rollouts: Path):
-    from ..skills.spec import SCOOP_OFFSET_LIMIT
+def depth_table_name(name: str) -> str:
+    """The entry's depth table beside the waypoints' pitch table `name` (scoop_<class>_depth)."""
+    return f"{name}{DEPTH_TABLE_SUFFIX}"
+
+
+def _artefacts(learner: ScoopQLearner, index: int, name: str, settings: QSettings, bootstrap: str, base,
+               goal_kg: float, seed: int, trials: int, rollouts: Path) -> list:
+    """The two Q-table artefacts of one run: the waypoints' pitch table `name` (K x |A|, `orientation_offsets`)
+    and the entry's depth table `name`_depth (1 x |D|, `depth_offset`), learned together from the same trials."""
+    from ..skills.spec import SCOOP_DEPTH_LIMIT, SCOOP_OFFSET_LIMIT
 
     k = settings.waypoints
-    states = (pf.QTableVariable("waypoint", "index", 0, k - 1, values=tuple(range(k))),)
-    actions = (pf.QTableVariable("pitch_change", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
-                                 values=settings.actions),)
     hyper = {**settings.to_json(), "bootstrap": bootstrap, "base_offsets_rad": [float(b) for b in base],
              "goal_kg": goal_kg, "grain_kg": learner.grain_kg, "goal": learner.goal.to_json(),
-             "offsets": "clip(base_offsets_rad[k] + "
-             "pitch_change[argmax_a Q[k, a]], +-0.35 rad)"}
-    return pf.QTableArtefact(skill=SCOOP, skill_index=index, parameter="orientation_offsets", states=states,
-                             actions=actions, table=learner.q, hyper_parameters=hyper, seed=seed, episodes=trials,
-                             rollout_dataset=pf.RolloutSource(None, str(rollouts), tuple(range(trials))), name=name)
+             "offsets": "clip(base_offsets_rad[k] + pitch_change[argmax_a Q[k, a]], +-0.35 rad)",
+             "depth_offset": "depth_change[argmax_d Q_depth[d]] m (negative deeper)",
+             "tables": {"pitch": name, "depth": depth_table_name(name)}}
+    source = pf.RolloutSource(None, str(rollouts), tuple(range(trials)))
+    pitch = pf.QTableArtefact(
+        skill=SCOOP, skill_index=index, parameter="orientation_offsets",
+        states=(pf.QTableVariable("waypoint", "index", 0, k - 1, values=tuple(range(k))),),
+        actions=(pf.QTableVariable("pitch_change", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
+                                   values=settings.actions),),
+        table=learner.q, hyper_parameters=hyper, seed=seed, episodes=trials, rollout_dataset=source, name=name)
+    depth = pf.QTableArtefact(
+        skill=SCOOP, skill_index=index, parameter="depth_offset",
+        states=(pf.QTableVariable("entry", "index", 0, 0, values=(0,)),),
+        actions=(pf.QTableVariable("depth_change", "m", -SCOOP_DEPTH_LIMIT, SCOOP_DEPTH_LIMIT,
+                                   values=settings.depth_actions),),
+        table=learner.q_depth[None, :], hyper_parameters=hyper, seed=seed, episodes=trials, rollout_dataset=source,
+        name=depth_table_name(name))
+    return [pitch, depth]
 
 
 def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greedy, rft, goal, goal_kg, per_trial,
@@ -314,6 +351,7 @@ def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greed
         "bootstrap": bootstrap, "seed": seed, "settings": settings.to_json(), "goal_kg": goal_kg,
         "goal": learner.goal.to_json(), "demo_goal": goal, "rft_path": rft,
         "base_offsets": list(base), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
+        "greedy_depth_offset_m": learner.greedy_depth_offset(), "q_depth": learner.q_depth.tolist(),
         "converged_trial": converged_trial(greedy_history, efforts),
         "suite": suite.to_dict(), "runner": runner.describe(),
         "summary": {"window": window, "first_reached": f"{sum(r['reached'] for r in first)}/{window}",
@@ -430,13 +468,14 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         shutil.rmtree(staging / pf.SELFEVAL_DIR, ignore_errors=True)
-        pf.write_skill_sequence(staging, sequence.replace_skill(index, spec.with_tunable("orientation_offsets",
-                                                                                           greedy)))
-        artefact = _artefact(learner, index, name, settings, meta["bootstrap"], meta["base_offsets"],
-                             meta["goal_kg"], int(meta["seed"]), len(records), Path(rollouts).resolve())
-        artefact.save(staging, overwrite=True)
+        pf.write_skill_sequence(staging, sequence.replace_skill(index, tuned_scoop(
+            spec, greedy, learner.greedy_depth_offset())))
+        for artefact in _artefacts(learner, index, name, settings, meta["bootstrap"], meta["base_offsets"],
+                                   meta["goal_kg"], int(meta["seed"]), len(records), Path(rollouts).resolve()):
+            artefact.save(staging, overwrite=True)
         report = {"format": SELFEVAL_FORMAT, "offline": True, "rollouts": str(Path(rollouts).resolve()),
                   "trials": len(records), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
+                  "greedy_depth_offset_m": learner.greedy_depth_offset(), "q_depth": learner.q_depth.tolist(),
                   "qtable": name, "wall_s": round(time.perf_counter() - t0, 2)}
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         from ..learn import _write_lerobot_files
@@ -476,14 +515,15 @@ def plot_learning(path: Path, per_trial: list[dict], goal) -> Path:
     return path
 
 
-def _plot_pitch(path: Path, spec, goal: dict, rft_offsets, learned, calibration) -> Path:
+def _plot_pitch(path: Path, spec, goal: dict, rft_offsets, learned, calibration, depth_offset_m: float = 0.0) -> Path:
     from ..rft.path import path_from_relative_trajectory, plot_pitch_profiles
 
     positions, quats = path_from_relative_trajectory(np.asarray(spec.relative_trajectory, float))
     profiles = {}
     if rft_offsets is not None:
         profiles["RFT least-resistance path"] = list(rft_offsets)
-    profiles["learned (greedy)"] = list(learned)
+    depth = f", {1000 * depth_offset_m:+.0f} mm depth" if depth_offset_m else ""
+    profiles[f"learned (greedy{depth})"] = list(learned)
     surface = goal.get("bed_surface_m")
     return plot_pitch_profiles(positions, quats, path, profiles=profiles, model=calibration.model(),
                                surface=None if surface is None else float(surface) + calibration.surface_offset())

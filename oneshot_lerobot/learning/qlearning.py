@@ -2,13 +2,17 @@
 
 The MDP, exactly as implemented (the README's "Self-evaluation" section says the same):
 
-- **decisions**: the scoop's drag sampled into K waypoints (`skills.spec.SCOOP_WAYPOINTS`, spread evenly over
-  the path); at waypoint k the robot picks a pitch change a_k from PITCH_ACTIONS (rad, nose down positive, about
-  the tool's y axis) around a base profile b: the least-resistance path of RFT (`--bootstrap rft`) or the
-  demonstration (`--bootstrap none`, b = 0). The scoop then runs offsets clip(b_k + a_k, +-SCOOP_OFFSET_LIMIT).
+- **decisions**: first, at the entry (state `entry`), the drag's depth d from DEPTH_ACTIONS (m along the
+  container's z, negative deeper: the issue's "the drag's depth where filling needs them"; the robot executing a
+  person's motion often carries less than the person did, and no orientation fills a drag that runs too high);
+  then the scoop's drag sampled into K waypoints (`skills.spec.SCOOP_WAYPOINTS`, spread evenly over the path): at
+  waypoint k a pitch change a_k from PITCH_ACTIONS (rad, nose down positive, about the tool's y axis) around a base
+  profile b: the least-resistance path of RFT (`--bootstrap rft`) or the demonstration (`--bootstrap none`,
+  b = 0). The scoop then runs offsets clip(b_k + a_k, +-SCOOP_OFFSET_LIMIT) at depth_offset d.
 - **state**: s_k = (k, delta) with delta = 1 when s* is reached. During the drag delta = 0 (the wrist can weigh
-  the scoop only once it is out of the bed and still), so the decision states are the K waypoints and the table
-  is Q[k, a] (K x |A|); after the last waypoint the episode ends in the terminal state delta' in {0, 1}, measured
+  the scoop only once it is out of the bed and still), so the decision states are the entry and the K waypoints,
+  and the tables are Q_depth[d] (|D|) and Q[k, a] (K x |A|); after the last waypoint the episode ends in the
+  terminal state delta' in {0, 1}, measured
   by weighing: the F/T payload, held still after the retract, at least s* minus one grain (`Goal`), where s* is
   what the robot saw the person carry (`perception.quantity`), raised to the task's own minimum transfer plus
   TASK_MARGIN_GRAINS when the person carried less (a demonstration that moved too little still teaches the motion,
@@ -19,9 +23,11 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
 - **reward**: r_k = -W_k / EFFORT_SCALE_J, W_k the resistance work the wrist F/T measures while the drag is
   nearest waypoint k (sum |F_ext . dx|, `SkillRuntime`); the last step adds c1 delta' - c2 (1 - delta') with
   c2 > c1 > 0 and - JOINT_WEIGHT * (joint work of the trial) / JOINT_SCALE_J (the arm's sum |tau . qdot| dt).
+  The entry's reward is 0 (its depth's work is measured at the waypoints it changes).
 - **update**: the paper's Q(s, a) <- Q(s, a) + alpha_n [G - Q(s, a)], applied per trial from the last waypoint back
   to the first, with the target G the lambda-return of Peng's Q(lambda) (Peng & Williams 1996):
-  G_k = r_k + gamma [(1 - lambda) max_a' Q(s_{k+1}, a') + lambda G_{k+1}], G after the last waypoint 0. lambda = 0
+  G_k = r_k + gamma [(1 - lambda) max_a' Q(s_{k+1}, a') + lambda G_{k+1}], G after the last waypoint 0, and the
+  entry's G_entry = gamma [(1 - lambda) max_a' Q(s_0, a') + lambda G_0]. lambda = 0
   is the paper's one-step target r + gamma max Q(s'); the default lambda = 1 uses the return the trial measured.
   Why: delta cannot be observed during the drag, so every s_{k+1} before the end is "not reached" whatever a_k
   was, and the one-step target would credit the fill only to the last waypoint's action and judge the others by
@@ -33,7 +39,9 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
 - **exploration**: epsilon-greedy per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
   greedy ties go to the smallest |a| (the base profile first). Q starts at 0: far above the return of a trial that
   misses s* (about -c2) and near that of one that reaches it (c1 minus its effort), so a change that missed is
-  dropped for an untried one, and the first trials sweep the changes (0, -0.1, +0.1, -0.2, +0.2 at every waypoint).
+  dropped for an untried one, and the first trials sweep the changes (0, -0.1, +0.1, -0.2, +0.2 at every waypoint;
+  depths 0, 4 mm deeper, 4 mm higher, 8, 12 mm deeper). The entry's exploration draws come after the waypoints',
+  so a run with the one depth 0 (settings stored before the depth decision) chooses exactly as it did.
 - trials run in batches of `batch` that choose with the same table (they run in parallel), updated in trial order;
   trial t draws its exploration from the generator seeded (seed, t). The table is therefore a function of the
   settings, the seed and the measured outcomes alone: `replay` rebuilds it from the stored trial records.
@@ -51,9 +59,11 @@ from typing import Any
 import numpy as np
 
 from ..constants import SUCCESS_MIN_TRANSFER_KG
-from ..skills.spec import SCOOP_OFFSET_LIMIT, SCOOP_WAYPOINTS
+from ..skills.spec import SCOOP_DEPTH_LIMIT, SCOOP_OFFSET_LIMIT, SCOOP_WAYPOINTS
 
 PITCH_ACTIONS = (-0.2, -0.1, 0.0, 0.1, 0.2)  # rad around the base profile at a waypoint (nose down positive)
+DEPTH_ACTIONS = (-0.012, -0.008, -0.004, 0.0, 0.004)  # m: the drag's depth at the entry (negative deeper)
+NO_DEPTH_ACTIONS = (0.0,)  # the depth decision of settings stored before it existed: the demonstrated depth only
 BOOTSTRAPS = ("rft", "none")
 EFFORT_SCALE_J = 0.5  # J: the F/T work that costs one unit of reward (about one drag's work through the bed)
 JOINT_SCALE_J = 100.0  # J: joint work of a trial that costs JOINT_WEIGHT units
@@ -67,6 +77,7 @@ class QSettings:
 
     waypoints: int = SCOOP_WAYPOINTS
     actions: tuple[float, ...] = PITCH_ACTIONS
+    depth_actions: tuple[float, ...] = DEPTH_ACTIONS
     alpha: float = 0.2  # learning rate once a pair has been visited 1 / alpha times (the running mean before)
     gamma: float = 0.95  # discount between waypoints
     trace_lambda: float = 1.0  # 0: the one-step target r + gamma max Q(s'); 1: the return the trial measured
@@ -85,11 +96,14 @@ class QSettings:
     def __post_init__(self) -> None:
         if not self.c2 > self.c1 > 0:
             raise ValueError(f"rewards need c2 > c1 > 0, got c1={self.c1}, c2={self.c2}")
-        if self.waypoints < 1 or self.batch < 1 or not self.actions:
-            raise ValueError("waypoints, batch and the action set must be positive")
+        if self.waypoints < 1 or self.batch < 1 or not self.actions or not self.depth_actions:
+            raise ValueError("waypoints, batch and the action sets must be positive")
+        if max(abs(d) for d in self.depth_actions) > SCOOP_DEPTH_LIMIT:
+            raise ValueError(f"depth actions {self.depth_actions} m exceed +-{SCOOP_DEPTH_LIMIT} m")
         if not 0.0 <= self.trace_lambda <= 1.0:
             raise ValueError(f"trace_lambda={self.trace_lambda} must be within [0, 1]")
         object.__setattr__(self, "actions", tuple(float(a) for a in self.actions))
+        object.__setattr__(self, "depth_actions", tuple(float(a) for a in self.depth_actions))
 
     def learning_rate(self, visits: int) -> float:
         """alpha_n of the n-th visit (n >= 1): max(alpha, 1 / n)."""
@@ -101,12 +115,16 @@ class QSettings:
     def to_json(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["actions"] = list(self.actions)
+        d["depth_actions"] = list(self.depth_actions)
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> QSettings:
+        """Settings as stored; those stored before the depth decision existed had the demonstrated depth only."""
         known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: (tuple(v) if k == "actions" else v) for k, v in d.items() if k in known})
+        values = {k: (tuple(v) if k in ("actions", "depth_actions") else v) for k, v in d.items() if k in known}
+        values.setdefault("depth_actions", NO_DEPTH_ACTIONS)
+        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -133,26 +151,40 @@ class Goal:
 @dataclass(frozen=True)
 class TrialRecord:
     """What the learner needs from one trial, all measured by the robot: the action indices chosen at the
-    waypoints, the F/T work per waypoint (J), the payload weighed after the retract (kg) and the joint work (J)."""
+    waypoints and at the entry (`depth_action`, an index into the settings' depth actions; 0 in records stored
+    before the depth decision, whose one depth was 0), the F/T work per waypoint (J), the payload weighed after
+    the retract (kg) and the joint work (J)."""
 
     trial: int
     actions: tuple[int, ...]
     waypoint_work_j: tuple[float, ...]
     weighed_kg: float
     joint_work_j: float
+    depth_action: int = 0
 
     def to_json(self) -> dict[str, Any]:
-        return {"trial": self.trial, "actions": list(self.actions), "waypoint_work_j": list(self.waypoint_work_j),
-                "weighed_kg": self.weighed_kg, "joint_work_j": self.joint_work_j}
+        return {"trial": self.trial, "actions": list(self.actions), "depth_action": self.depth_action,
+                "waypoint_work_j": list(self.waypoint_work_j), "weighed_kg": self.weighed_kg,
+                "joint_work_j": self.joint_work_j}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> TrialRecord:
         return cls(int(d["trial"]), tuple(int(a) for a in d["actions"]),
-                   tuple(float(w) for w in d["waypoint_work_j"]), float(d["weighed_kg"]), float(d["joint_work_j"]))
+                   tuple(float(w) for w in d["waypoint_work_j"]), float(d["weighed_kg"]), float(d["joint_work_j"]),
+                   int(d.get("depth_action", 0)))
+
+
+@dataclass(frozen=True)
+class TrialChoice:
+    """One trial's decisions: the depth action index at the entry and the pitch action index at each waypoint."""
+
+    depth: int
+    actions: tuple[int, ...]
 
 
 class ScoopQLearner:
-    """Q[k, a] over the scoop's K waypoints and the pitch changes around `base` (K offsets, rad)."""
+    """Q_depth[d] over the drag's depths at the entry and Q[k, a] over the scoop's K waypoints and the pitch
+    changes around `base` (K offsets, rad)."""
 
     def __init__(self, settings: QSettings, base: Sequence[float], goal_kg: float, grain_kg: float,
                  seed: int = 0) -> None:
@@ -167,8 +199,11 @@ class ScoopQLearner:
         self.goal = Goal.build(goal_kg, grain_kg, settings)
         self.q = np.zeros((settings.waypoints, len(settings.actions)))
         self.visits = np.zeros_like(self.q, dtype=int)
+        self.q_depth = np.zeros(len(settings.depth_actions))
+        self.visits_depth = np.zeros_like(self.q_depth, dtype=int)
         # greedy ties go to the smallest change: a stable sort of the actions by |a|
         self._preference = np.argsort(np.abs(np.asarray(settings.actions)), kind="stable")
+        self._depth_preference = np.argsort(np.abs(np.asarray(settings.depth_actions)), kind="stable")
 
     # ------------------------------------------------------------------ acting
     def greedy(self) -> np.ndarray:
@@ -179,14 +214,33 @@ class ScoopQLearner:
             out[k] = self._preference[int(np.argmax(row))]
         return out
 
-    def choose(self, trial: int) -> np.ndarray:
-        """The action indices of trial `trial` (epsilon-greedy per waypoint, its own generator)."""
+    def greedy_depth(self) -> int:
+        """The greedy depth action index at the entry (ties: the smallest |d|)."""
+        return int(self._depth_preference[int(np.argmax(self.q_depth[self._depth_preference]))])
+
+    def greedy_decisions(self) -> list[int]:
+        """The greedy depth index, then the greedy pitch index at each waypoint (what convergence watches)."""
+        return [self.greedy_depth(), *(int(a) for a in self.greedy())]
+
+    def choose(self, trial: int) -> TrialChoice:
+        """Trial `trial`'s decisions, epsilon-greedy at the entry and per waypoint, from its own generator (the
+        waypoints' draws first, so a run with one depth draws exactly what it drew before the depth decision)."""
         rng = np.random.default_rng([self.seed, trial])
         actions = self.greedy()
         eps = self.settings.epsilon(trial)
         explore = rng.random(self.settings.waypoints) < eps
         random_actions = rng.integers(0, len(self.settings.actions), self.settings.waypoints)
-        return np.where(explore, random_actions, actions)
+        depth = self.greedy_depth()
+        if len(self.settings.depth_actions) > 1 and rng.random() < eps:
+            depth = int(rng.integers(0, len(self.settings.depth_actions)))
+        return TrialChoice(depth, tuple(int(a) for a in np.where(explore, random_actions, actions)))
+
+    def depth_offset(self, depth: int) -> float:
+        """The scoop's `depth_offset` (m) for this depth action index."""
+        return float(self.settings.depth_actions[int(depth)])
+
+    def greedy_depth_offset(self) -> float:
+        return self.depth_offset(self.greedy_depth())
 
     def offsets(self, actions: Sequence[int]) -> tuple[float, ...]:
         """The scoop's `orientation_offsets` for these action indices."""
@@ -226,6 +280,12 @@ class ScoopQLearner:
             ret = r[k] + future
             self.visits[k, a] += 1
             self.q[k, a] += s.learning_rate(self.visits[k, a]) * (ret - self.q[k, a])
+        d = record.depth_action
+        if not 0 <= d < len(s.depth_actions):
+            raise ValueError(f"trial {record.trial}: depth action {d} of {len(s.depth_actions)}")
+        ret = s.gamma * ((1.0 - lam) * float(self.q[0].max()) + lam * ret)  # the entry: reward 0, then waypoint 0
+        self.visits_depth[d] += 1
+        self.q_depth[d] += s.learning_rate(self.visits_depth[d]) * (ret - self.q_depth[d])
         return r
 
     def batches(self, trials: int) -> list[range]:
@@ -244,7 +304,7 @@ def replay(settings: QSettings, base: Sequence[float], goal_kg: float, grain_kg:
     for batch in learner.batches(len(records)):
         chosen = {t: learner.choose(t) for t in batch}
         for t in batch:
-            if tuple(int(a) for a in chosen[t]) != records[t].actions:
+            if (chosen[t].actions, chosen[t].depth) != (records[t].actions, records[t].depth_action):
                 raise ValueError(f"trial {t}'s stored actions are not the ones this run's settings and seed choose")
         for t in batch:
             learner.update(records[t])

@@ -432,11 +432,13 @@ class Scoop(Skill):
         return pos, pitch_along(quats, offsets)
 
     def world_path(self, ctx):
-        """The demonstrated path, kept at the demonstrated depth below the bed's surface the camera measured before
-        the first skill (`WorldModel.surface_shift`; unchanged where no depth was seen, e.g. under lerobot-eval),
-        never lower than SCOOP_FLOOR_CLEARANCE above the container's floor (a thin bed)."""
+        """The demonstrated path moved up or down by self-evaluation's `depth_offset` (m, negative deeper) and by
+        SCOOP_SURFACE_FOLLOW times the bed's measured rise over the demonstration's (`WorldModel.surface_shift`;
+        nothing where no depth was seen, e.g. under lerobot-eval), never lower than SCOOP_FLOOR_CLEARANCE above the
+        container's floor (a thin bed)."""
         pos, quats = super().world_path(ctx)
-        rise = ctx.gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(ctx.gains.SCOOP_SURFACE_LIMIT)
+        rise = float(self.spec.tunables.get("depth_offset", 0.0))
+        rise += ctx.gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(ctx.gains.SCOOP_SURFACE_LIMIT)
         hull = tool_hull(ctx.world.estimator.objects)
         if rise < 0 and hull is not None and self.reference in ctx.world.objects:
             origin, rot = ctx.world.frame(self.reference)

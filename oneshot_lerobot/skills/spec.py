@@ -8,6 +8,9 @@ the **tunable parameters** that self-evaluation and coaching change and nothing 
 - `scoop.orientation_offsets`: pitch offsets (rad, nose down positive, about the tool's own y axis) at K waypoints
   spread evenly over the drag, linearly interpolated in between; the paper's "bounded orientation changes" at
   "discrete points along the trajectory" (section IV-A). Default: K = SCOOP_WAYPOINTS zeros.
+- `scoop.depth_offset`: the drag's depth (m along the reference object's z, negative deeper), the issue's "the drag's
+  depth where filling needs them": self-evaluation's first decision, before the waypoints' pitch. Stored only where
+  set; never below the container's floor clearance (`skills.library.Scoop.world_path`).
 - `unscoop.pour_pitch_offset`: extra pitch (rad, nose down positive) at the pour's peak tilt, blended in with the
   tilt so the pour starts and ends where it was demonstrated. Default: 0.
 - `coach_<axis>` on every skill, axis one of COACH_AXES: the coach's offset along that degree of motion (section
@@ -40,6 +43,7 @@ POSE_WIDTH = len(POSE_COLUMNS)
 RELATIVE_FRAME = "reference object (container inner-floor centre, z up)"
 SCOOP_WAYPOINTS = 5  # K: points along the drag where self-evaluation may turn the scoop
 SCOOP_OFFSET_LIMIT = 0.35  # rad (20 deg): the bounded orientation change around the path at a waypoint
+SCOOP_DEPTH_LIMIT = 0.012  # m: the most self-evaluation moves the drag up or down (about 13 g of steel balls per mm)
 POUR_PITCH_LIMIT = 0.5  # rad (29 deg) more or less nose-down than demonstrated at the pour's peak
 COACH_TRANSLATIONS = ("x", "y", "z")  # m along the reference object's axes (z up)
 COACH_ROTATIONS = ("roll", "pitch", "yaw")  # rad about the tool's own x (towards the lip), y, z (out of the bowl)
@@ -94,10 +98,14 @@ class TunableParameter:
 
 
 TUNABLE_PARAMETERS: dict[str, tuple[TunableParameter, ...]] = {
-    "scoop": (TunableParameter(
-        "orientation_offsets", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
-        "pitch offset (nose down positive, tool y axis) at K waypoints evenly spread over the drag",
-        waypoints=SCOOP_WAYPOINTS),),
+    "scoop": (
+        TunableParameter("orientation_offsets", "rad", -SCOOP_OFFSET_LIMIT, SCOOP_OFFSET_LIMIT,
+                         "pitch offset (nose down positive, tool y axis) at K waypoints evenly spread over the drag",
+                         waypoints=SCOOP_WAYPOINTS),
+        TunableParameter("depth_offset", "m", -SCOOP_DEPTH_LIMIT, SCOOP_DEPTH_LIMIT,
+                         "the drag moved along the reference object's z (negative deeper), the floor clearance kept",
+                         stored_only=True),
+    ),
     "unscoop": (TunableParameter(
         "pour_pitch_offset", "rad", -POUR_PITCH_LIMIT, POUR_PITCH_LIMIT,
         "extra pitch (nose down positive, tool y axis) at the pour's peak tilt, blended in with the tilt"),),
@@ -208,7 +216,10 @@ class SkillSpec:
 
     def tunable_size(self, name: str) -> int:
         """How many values the parameter holds in this spec (K waypoints, or 1 for a scalar)."""
-        value = self.tunables[self.tunable(name).name]
+        parameter = self.tunable(name)
+        value = self.tunables.get(parameter.name)
+        if value is None:  # a stored-only parameter not set here: its definition's size
+            return parameter.waypoints or 1
         return len(value) if isinstance(value, tuple) else 1
 
     def with_tunable(self, name: str, value: float | tuple[float, ...] | list[float]) -> SkillSpec:

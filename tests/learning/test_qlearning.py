@@ -6,7 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from oneshot_lerobot.learning.qlearning import QSettings, ScoopQLearner, TrialRecord, converged_trial, replay
+from oneshot_lerobot.learning.qlearning import (
+    DEPTH_ACTIONS,
+    NO_DEPTH_ACTIONS,
+    QSettings,
+    ScoopQLearner,
+    TrialRecord,
+    converged_trial,
+    replay,
+)
 
 GRAIN = 0.00411
 GOAL = 0.080  # kg, above the task's floor (40 g + 3 grains)
@@ -94,9 +102,49 @@ def test_exploration_decays_and_is_reproducible_per_trial():
     s = QSettings(epsilon0=0.5, epsilon_decay=0.5, epsilon_min=0.05)
     assert s.epsilon(0) == 0.5 and s.epsilon(1) == 0.25 and s.epsilon(10) == 0.05
     a, b = _learner(), _learner()
-    assert all(np.array_equal(a.choose(t), b.choose(t)) for t in range(10))
-    explored = sum(int(np.any(a.choose(t) != a.greedy())) for t in range(200))
+    assert all(a.choose(t) == b.choose(t) for t in range(10))
+    explored = sum(int(np.any(np.array(a.choose(t).actions) != a.greedy())) for t in range(200))
     assert 0 < explored < 200
+    depths = {a.choose(t).depth for t in range(200)}
+    assert a.greedy_depth() in depths and len(depths) > 1  # the entry explores too
+
+
+def test_the_entry_learns_the_depth_from_the_return_of_the_whole_trial():
+    s = QSettings(gamma=0.9, effort_scale_j=0.5, joint_weight=0.0)
+    learner = ScoopQLearner(s, np.zeros(5), GOAL, GRAIN)
+    zero, deeper = s.depth_actions.index(0.0), s.depth_actions.index(-0.008)
+    assert learner.greedy_depth() == zero and learner.greedy_depth_offset() == 0.0  # ties: the demonstrated depth
+    works = (0.1, 0.2, 0.1, 0.05, 0.05)
+    miss = TrialRecord(0, (2,) * 5, works, weighed_kg=GOAL / 2, joint_work_j=0.0, depth_action=zero)
+    r = learner.update(miss)
+    g0 = sum(0.9 ** j * r[j] for j in range(5))
+    assert learner.q_depth[zero] == pytest.approx(0.9 * g0) and learner.visits_depth[zero] == 1
+    assert learner.greedy_depth() != zero  # the depth that missed gives way to an untried one (Q starts at 0)
+    hit = TrialRecord(1, (2,) * 5, (0.01,) * 5, weighed_kg=GOAL, joint_work_j=0.0, depth_action=deeper)
+    r = learner.update(hit)
+    assert learner.q_depth[deeper] == pytest.approx(0.9 * sum(0.9 ** j * r[j] for j in range(5)))
+    assert learner.greedy_depth() == deeper and learner.greedy_depth_offset() == pytest.approx(-0.008)
+    with pytest.raises(ValueError, match="depth action 9"):
+        learner.update(TrialRecord(2, (2,) * 5, works, GOAL, 0.0, depth_action=9))
+    with pytest.raises(ValueError, match="exceed"):
+        QSettings(depth_actions=(0.0, -0.05))
+
+
+def test_settings_stored_before_the_depth_decision_choose_as_they_did():
+    stored = QSettings().to_json()
+    assert stored["depth_actions"] == list(DEPTH_ACTIONS)
+    del stored["depth_actions"]
+    old = QSettings.from_json(stored)
+    assert old.depth_actions == NO_DEPTH_ACTIONS
+    learner = ScoopQLearner(old, np.zeros(5), GOAL, GRAIN, seed=3)
+    for t in range(30):  # the draws the learner made before the entry's decision existed
+        rng = np.random.default_rng([3, t])
+        explore = rng.random(5) < old.epsilon(t)
+        random_actions = rng.integers(0, len(old.actions), 5)
+        expected = np.where(explore, random_actions, learner.greedy())
+        assert learner.choose(t).actions == tuple(expected) and learner.choose(t).depth == 0
+    assert TrialRecord.from_json({"trial": 0, "actions": [2] * 5, "waypoint_work_j": [0.0] * 5, "weighed_kg": 0.0,
+                                  "joint_work_j": 0.0}).depth_action == 0
 
 
 def _fake_outcome(offsets) -> tuple[tuple[float, ...], float]:
@@ -111,13 +159,20 @@ def test_replay_rebuilds_the_online_table_exactly_and_refuses_foreign_records():
     for batch in online.batches(12):
         chosen = {t: online.choose(t) for t in batch}
         for t in batch:
-            works, weighed = _fake_outcome(online.offsets(chosen[t]))
-            record = TrialRecord(t, tuple(int(a) for a in chosen[t]), works, weighed, 60.0)
+            works, weighed = _fake_outcome(online.offsets(chosen[t].actions))
+            weighed -= online.depth_offset(chosen[t].depth)  # deeper fills more
+            record = TrialRecord(t, chosen[t].actions, works, weighed, 60.0, chosen[t].depth)
             online.update(record)
             records.append(record)
     rebuilt = replay(online.settings, online.base, GOAL, GRAIN, online.seed, records[::-1])
     assert np.array_equal(rebuilt.q, online.q) and rebuilt.greedy().tolist() == online.greedy().tolist()
-    assert np.any(online.q != 0)
+    assert np.array_equal(rebuilt.q_depth, online.q_depth) and rebuilt.greedy_depth() == online.greedy_depth()
+    assert np.any(online.q != 0) and np.count_nonzero(online.q_depth) > 1
+    import dataclasses
+
+    moved = [dataclasses.replace(r, depth_action=(r.depth_action + 1) % 5) if r.trial == 4 else r for r in records]
+    with pytest.raises(ValueError, match="not the ones"):
+        replay(online.settings, online.base, GOAL, GRAIN, online.seed, moved)
     with pytest.raises(ValueError, match="not the ones"):
         replay(online.settings, online.base, GOAL, GRAIN, online.seed + 1, records)
     with pytest.raises(ValueError, match="0..n-1"):
