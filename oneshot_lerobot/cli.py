@@ -249,7 +249,8 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
                             "folder `oneshot self-eval` wrote)")
         result = rebuild_offline(Path(args.rollouts), Path(args.out), policy=args.policy, overwrite=args.overwrite)
         print(f"rebuilt offline from {result.report['rollouts']} ({result.report['trials']} trials, no simulator): "
-              f"greedy offsets {[round(v, 3) for v in result.report['greedy_offsets']]} rad")
+              f"greedy offsets {[round(v, 3) for v in result.report['greedy_offsets']]} rad, depth "
+              f"{1000 * result.report['greedy_depth_offset_m']:+.0f} mm")
         print(f"policy folder: {result.out} (Q-table {result.out / 'qtables' / (result.report['qtable'] + '.json')})")
         return 0
     if args.rollouts:

@@ -513,7 +513,7 @@ def _step_line(step: dict, parent: Location | None) -> str:
                 f"{r.get('bootstrap')}, seed {r.get('seed')}, goal s* {1000 * float(r.get('goal_kg') or 0):.1f} g; "
                 f"reached s* in {summary.get('first_reached', '?')} of the first and {summary.get('last_reached', '?')} "
                 f"of the last trials; greedy scoop pitch offsets {[round(v, 3) for v in r.get('greedy_offsets') or []]}"
-                f" rad; Q-table `{r.get('qtable')}`")
+                f" rad, depth {1000 * float(r.get('greedy_depth_offset_m') or 0):+.0f} mm; Q-table `{r.get('qtable')}`")
     request = r.get("input") or {}
     delivered = r.get("greedy_delivered_g") or []
     return (f"- **coaching** (`{step['file']}`) of {source}: goal {request.get('goal_g')} g, {request.get('skill')} "

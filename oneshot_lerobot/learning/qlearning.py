@@ -40,7 +40,7 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
   greedy ties go to the smallest |a| (the base profile first). Q starts at 0: far above the return of a trial that
   misses s* (about -c2) and near that of one that reaches it (c1 minus its effort), so a change that missed is
   dropped for an untried one, and the first trials sweep the changes (0, -0.1, +0.1, -0.2, +0.2 at every waypoint;
-  depths 0, 4 mm deeper, 4 mm higher, 8, 12 mm deeper). The entry's exploration draws come after the waypoints',
+  depths 0, 2 mm deeper, 2 mm higher, 4, 6 mm deeper). The entry's exploration draws come after the waypoints',
   so a run with the one depth 0 (settings stored before the depth decision) chooses exactly as it did.
 - trials run in batches of `batch` that choose with the same table (they run in parallel), updated in trial order;
   trial t draws its exploration from the generator seeded (seed, t). The table is therefore a function of the
@@ -62,7 +62,8 @@ from ..constants import SUCCESS_MIN_TRANSFER_KG
 from ..skills.spec import SCOOP_DEPTH_LIMIT, SCOOP_OFFSET_LIMIT, SCOOP_WAYPOINTS
 
 PITCH_ACTIONS = (-0.2, -0.1, 0.0, 0.1, 0.2)  # rad around the base profile at a waypoint (nose down positive)
-DEPTH_ACTIONS = (-0.012, -0.008, -0.004, 0.0, 0.004)  # m: the drag's depth at the entry (negative deeper)
+DEPTH_ACTIONS = (-0.006, -0.004, -0.002, 0.0, 0.002)  # m: the drag's depth at the entry (negative deeper; the
+# demonstrated drags run 4-6 mm above the floor, which bounds it: `SkillGains.SCOOP_DEPTH_FLOOR_CLEARANCE`)
 NO_DEPTH_ACTIONS = (0.0,)  # the depth decision of settings stored before it existed: the demonstrated depth only
 BOOTSTRAPS = ("rft", "none")
 EFFORT_SCALE_J = 0.5  # J: the F/T work that costs one unit of reward (about one drag's work through the bed)

@@ -69,6 +69,9 @@ class SkillGains:
     SCOOP_SURFACE_LIMIT: float = 0.015  # m: the most the scoop's path is moved for the surface
     SCOOP_FLOOR_CLEARANCE: float = 0.005  # m: a scoop lowered for a low bed keeps its lowest point this far above the
     # source container's floor (or as demonstrated, where that was lower)
+    SCOOP_DEPTH_FLOOR_CLEARANCE: float = 0.001  # m: self-evaluation's deeper drag (`depth_offset`) may scrape the
+    # bed's last layer down to this above the floor. The demonstrated drags already run their lowest point 4-6 mm above
+    # it (half a 10 mm ball), so SCOOP_FLOOR_CLEARANCE would leave a learned depth no room at all
     UNSCOOP_TIME_SCALE: float = 4.0  # a robot pours slower than the person did: the payload starts to slide at a
     # smaller tilt and trickles off the lip (at 2.5x a 90 g payload left at once and bounced over the far wall)
     UNSCOOP_RETURN_TIME_SCALE: float = 1.5  # the emptied scoop orients back at this fraction of the person's speed
@@ -432,19 +435,21 @@ class Scoop(Skill):
         return pos, pitch_along(quats, offsets)
 
     def world_path(self, ctx):
-        """The demonstrated path moved up or down by self-evaluation's `depth_offset` (m, negative deeper) and by
-        SCOOP_SURFACE_FOLLOW times the bed's measured rise over the demonstration's (`WorldModel.surface_shift`;
-        nothing where no depth was seen, e.g. under lerobot-eval), never lower than SCOOP_FLOOR_CLEARANCE above the
-        container's floor (a thin bed)."""
+        """The demonstrated path moved by SCOOP_SURFACE_FOLLOW times the bed's measured rise over the demonstration's
+        (`WorldModel.surface_shift`; nothing where no depth was seen, e.g. under lerobot-eval), its lowest point
+        never lower than SCOOP_FLOOR_CLEARANCE above the container's floor (a thin bed), and then by
+        self-evaluation's `depth_offset` (m, negative deeper), never lower than SCOOP_DEPTH_FLOOR_CLEARANCE."""
         pos, quats = super().world_path(ctx)
-        rise = float(self.spec.tunables.get("depth_offset", 0.0))
-        rise += ctx.gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(ctx.gains.SCOOP_SURFACE_LIMIT)
+        gains = ctx.gains
+        rise = gains.SCOOP_SURFACE_FOLLOW * ctx.world.surface_shift(gains.SCOOP_SURFACE_LIMIT)
+        depth = float(self.spec.tunables.get("depth_offset", 0.0))
         hull = tool_hull(ctx.world.estimator.objects)
-        if rise < 0 and hull is not None and self.reference in ctx.world.objects:
-            origin, rot = ctx.world.frame(self.reference)
-            lowest = min(hull_bottom(hull, p, q) for p, q in zip(pos, quats))
-            room = lowest - (float(origin[2]) + ctx.gains.SCOOP_FLOOR_CLEARANCE)
-            rise = max(rise, -max(room, 0.0))
+        if (rise < 0 or depth < 0) and hull is not None and self.reference in ctx.world.objects:
+            origin, _ = ctx.world.frame(self.reference)
+            above_floor = min(hull_bottom(hull, p, q) for p, q in zip(pos, quats)) - float(origin[2])
+            rise = max(rise, -max(above_floor - gains.SCOOP_FLOOR_CLEARANCE, 0.0))
+            depth = max(depth, -max(above_floor + rise - gains.SCOOP_DEPTH_FLOOR_CLEARANCE, 0.0))
+        rise += depth
         if rise == 0.0:
             return pos, quats
         pos = pos.copy()

@@ -40,10 +40,13 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     seq = pf.read_skill_sequence(tuned.out)
     scoop = next(s for s in seq.skills if s.skill == "scoop")
     assert tuple(scoop.tunables["orientation_offsets"]) == pytest.approx(tuple(tuned.report["greedy_offsets"]))
+    assert scoop.tunables.get("depth_offset", 0.0) == pytest.approx(tuned.report["greedy_depth_offset_m"])
     assert OneShotPolicy.from_pretrained(str(tuned.out)) is not None
     tables = pf.load_qtables(tuned.out)
-    assert [t.name for t in tables] == ["scoop_container"] and tables[0].table.shape == (5, 5)
-    assert tables[0].episodes == TRIALS and np.any(tables[0].table != 0)
+    assert [t.name for t in tables] == ["scoop_container", "scoop_container_depth"]
+    assert tables[0].table.shape == (5, 5) and tables[1].table.shape == (1, 5)
+    assert [t.parameter for t in tables] == ["orientation_offsets", "depth_offset"]
+    assert all(t.episodes == TRIALS and np.any(t.table != 0) for t in tables)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
     assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0
     goal = report["goal"]
@@ -78,8 +81,9 @@ def test_offline_rebuild_gets_the_same_table_without_the_simulator(tuned, tmp_pa
 
     out = tmp_path / "P3"
     assert main(["self-eval", "--offline", "--rollouts", str(tuned.out / ROLLOUTS_DIR), "--out", str(out)]) == 0
-    online, offline = pf.load_qtables(tuned.out)[0], pf.load_qtables(out)[0]
-    assert np.array_equal(online.table, offline.table)
+    online, offline = pf.load_qtables(tuned.out), pf.load_qtables(out)
+    assert len(online) == len(offline) == 2
+    assert all(np.array_equal(a.table, b.table) for a, b in zip(online, offline))
     assert pf.read_skill_sequence(out).to_json()["skills"] == pf.read_skill_sequence(tuned.out).to_json()["skills"]
 
 

@@ -112,7 +112,7 @@ def test_exploration_decays_and_is_reproducible_per_trial():
 def test_the_entry_learns_the_depth_from_the_return_of_the_whole_trial():
     s = QSettings(gamma=0.9, effort_scale_j=0.5, joint_weight=0.0)
     learner = ScoopQLearner(s, np.zeros(5), GOAL, GRAIN)
-    zero, deeper = s.depth_actions.index(0.0), s.depth_actions.index(-0.008)
+    zero, deeper = s.depth_actions.index(0.0), s.depth_actions.index(-0.004)
     assert learner.greedy_depth() == zero and learner.greedy_depth_offset() == 0.0  # ties: the demonstrated depth
     works = (0.1, 0.2, 0.1, 0.05, 0.05)
     miss = TrialRecord(0, (2,) * 5, works, weighed_kg=GOAL / 2, joint_work_j=0.0, depth_action=zero)
@@ -123,7 +123,7 @@ def test_the_entry_learns_the_depth_from_the_return_of_the_whole_trial():
     hit = TrialRecord(1, (2,) * 5, (0.01,) * 5, weighed_kg=GOAL, joint_work_j=0.0, depth_action=deeper)
     r = learner.update(hit)
     assert learner.q_depth[deeper] == pytest.approx(0.9 * sum(0.9 ** j * r[j] for j in range(5)))
-    assert learner.greedy_depth() == deeper and learner.greedy_depth_offset() == pytest.approx(-0.008)
+    assert learner.greedy_depth() == deeper and learner.greedy_depth_offset() == pytest.approx(-0.004)
     with pytest.raises(ValueError, match="depth action 9"):
         learner.update(TrialRecord(2, (2,) * 5, works, GOAL, 0.0, depth_action=9))
     with pytest.raises(ValueError, match="exceed"):
