@@ -6,7 +6,10 @@ seed 0 only): record the human demonstration, convert, learn (cached under --cac
 2. `oneshot self-eval` (--trials, bootstrap rft), its wall time, and the trials to converge;
 3. with --compare-bootstrap, the same with --bootstrap none: trials to converge, rft / none;
 4. effort: the demonstration's orientation profile vs the learned one on the same --effort-trials trial seeds
-   (approach -> scoop -> retract, weighed): scoop F/T work and joint work over the trials where s* is met;
+   (approach -> scoop -> retract, weighed): scoop F/T work and joint work over the trial seeds where both meet s*.
+   Like for like, the demonstration's orientation runs at the learned depth (self-evaluation also decides the
+   drag's depth; what the issue compares is the orientation); the untuned profile (demonstrated orientation and
+   depth) is printed beside it;
 5. eval on the default suite (--episodes each, same seeds) of the untuned and the tuned policy: success rate,
    median grams moved / grams the demonstration moved.
 Every figure is printed beside its goal. Trials are full (not branched).
@@ -56,9 +59,10 @@ def policy_for(seed: int, cache: Path) -> tuple[Path, float]:
     return root / "policy", float(json.loads(truth_file.read_text())["target_g"])
 
 
-def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal, runner):
-    """Scoop F/T work and joint work of each profile on the same trial seeds, over the trials meeting s* (weighed at
-    least s* minus one grain)."""
+def effort_probe(policy: Path, profiles: dict, trials: int, goal, runner, *, pair: tuple[str, str]):
+    """Scoop F/T work and joint work of each profile (name -> (pitch offsets, depth offset m)) on the same trial
+    seeds: per profile over its trials meeting s* (weighed at least s* minus one grain), and for the two profiles of
+    `pair` over the seeds where both met it (`paired`: like for like on the same beds)."""
     import numpy as np
 
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
@@ -69,16 +73,24 @@ def effort_probe(policy: Path, offsets_by_name: dict, trials: int, goal, runner)
     suite = load_suite()
     twin = nominal_twin(policy)
     seeds = [900_000 + i for i in range(trials)]
-    out = {}
-    for name, offsets in offsets_by_name.items():
-        jobs = [scoop_trial_job(policy, twin, suite, s, offsets) for s in seeds]
+    out, by_seed = {}, {}
+    for name, (offsets, depth) in profiles.items():
+        jobs = [scoop_trial_job(policy, twin, suite, s, offsets, depth) for s in seeds]
         results = run_trials(jobs, runner)
-        met = [r for r in results if goal.reached(r.weighed_kg or 0.0)]
-        scoop = [next(s for s in r.skills if s["skill"] == "scoop") for r in met]
-        out[name] = {"met": len(met), "of": len(results),
-                     "ft_work_j": float(np.median([s["ft_work_j"] for s in scoop])) if scoop else None,
-                     "joint_work_j": float(np.median([r.joint_work_j for r in met])) if met else None,
+        rows = {r.seed: (goal.reached(r.weighed_kg or 0.0),
+                         next(s for s in r.skills if s["skill"] == "scoop")["ft_work_j"], r.joint_work_j)
+                for r in results}
+        by_seed[name] = rows
+        met = [v for v in rows.values() if v[0]]
+        out[name] = {"met": len(met), "of": len(results), "depth_mm": 1000 * depth,
+                     "ft_work_j": float(np.median([v[1] for v in met])) if met else None,
+                     "joint_work_j": float(np.median([v[2] for v in met])) if met else None,
                      "weighed_g": float(np.median([1000 * (r.weighed_kg or 0) for r in results]))}
+    a, b = (by_seed[n] for n in pair)
+    both = [s for s in seeds if a[s][0] and b[s][0]]
+    out["paired"] = {"profiles": list(pair), "seeds": len(both),
+                     "ft_work_j": [float(np.median([x[s][1] for s in both])) if both else None for x in (a, b)],
+                     "joint_work_j": [float(np.median([x[s][2] for s in both])) if both else None for x in (a, b)]}
     return out
 
 
@@ -147,8 +159,11 @@ def main() -> int:
             none = self_evaluate(policy, cache / str(seed) / "tuned_none", trials=args.trials, bootstrap="none",
                                  runner=runner, overwrite=True, progress=False)
             row["converged_none"] = none.report["converged_trial"]
-        probe = effort_probe(policy, {"demo": [0.0] * 5, "learned": se.report["greedy_offsets"]},
-                             args.effort_trials, Goal.build(goal["mass_kg"], grain, QSettings()), runner)
+        depth = se.report["greedy_depth_offset_m"]
+        probe = effort_probe(policy, {"untuned": ([0.0] * 5, 0.0), "demo": ([0.0] * 5, depth),
+                                      "learned": (se.report["greedy_offsets"], depth)},
+                             args.effort_trials, Goal.build(goal["mass_kg"], grain, QSettings()), runner,
+                             pair=("demo", "learned"))
         row["effort"] = probe
         for name, folder in (("before", policy), ("after", tuned)):
             agg = evaluate_cached(folder, cache / str(seed) / f"eval_{name}", suite, args.workers,
@@ -161,7 +176,9 @@ def main() -> int:
         print(f"demo seed {seed}: demo moved {truth_g:.0f} g, perceived {perceived_g:.1f} g "
               f"(err {row['perceived_err_grains']:.1f} grains); success {row['success_before']:.0f}% -> "
               f"{row['success_after']:.0f}%; median moved {row['grams_before']:.0f} -> {row['grams_after']:.0f} g; "
-              f"s* met demo {e['demo']['met']}/{e['demo']['of']} learned {e['learned']['met']}/{e['learned']['of']}; "
+              f"s* met untuned {e['untuned']['met']}/{e['untuned']['of']}, demo orientation at the learned depth "
+              f"({depth * 1000:+.0f} mm) {e['demo']['met']}/{e['demo']['of']}, learned "
+              f"{e['learned']['met']}/{e['learned']['of']}; "
               f"converged after {row['converged_rft']} trials; self-eval {se_wall:.0f} s", flush=True)
         (cache / "results.json").write_text(json.dumps(rows, indent=1))
 
@@ -178,17 +195,24 @@ def main() -> int:
           f"(before {np.median(before):.2f}; per demo after {', '.join(format(x, '.2f') for x in ratios)})")
     print(f"perceived demonstrated quantity, median error: {np.median([r['perceived_err_grains'] for r in rows]):.1f} "
           f"grains   goal <= {GOAL_PERCEIVED_ERR_GRAINS:.0f}")
+    savings = []
     for r in rows:
-        d, learned = r["effort"]["demo"], r["effort"]["learned"]
-        if d["ft_work_j"] and learned["ft_work_j"]:
-            saving = 1 - learned["ft_work_j"] / d["ft_work_j"]
-            joint = 1 - learned["joint_work_j"] / d["joint_work_j"]
-            print(f"effort, demo seed {r['seed']}: F/T work {learned['ft_work_j']:.3f} vs {d['ft_work_j']:.3f} J "
-                  f"({100 * saving:+.0f}% saved; goal >= {100 * GOAL_EFFORT_SAVING:.0f}%), joint work {100 * joint:+.0f}% "
-                  f"saved, over the trials meeting s*")
+        e = r["effort"]
+        d, learned, paired = e["demo"], e["learned"], e.get("paired") or {}
+        if paired.get("seeds"):
+            (ft_d, ft_l), (j_d, j_l) = paired["ft_work_j"], paired["joint_work_j"]
+            saving = 1 - ft_l / ft_d
+            savings.append(saving)
+            print(f"effort, demo seed {r['seed']}: F/T work {ft_l:.3f} vs {ft_d:.3f} J ({100 * saving:+.0f}% saved; "
+                  f"goal >= {100 * GOAL_EFFORT_SAVING:.0f}%), joint work {j_l:.1f} vs {j_d:.1f} J "
+                  f"({100 * (1 - j_l / j_d):+.0f}% saved), learned vs the demonstration's orientation at the learned "
+                  f"depth ({d['depth_mm']:+.0f} mm) on the {paired['seeds']} beds where both met s*")
         else:
-            print(f"effort, demo seed {r['seed']}: s* met by demo profile {d['met']}/{d['of']}, learned "
-                  f"{learned['met']}/{learned['of']}: no like-for-like effort comparison")
+            print(f"effort, demo seed {r['seed']}: s* met by the demonstration's orientation {d['met']}/{d['of']}, "
+                  f"learned {learned['met']}/{learned['of']}, never both on one bed: no like-for-like comparison")
+    if savings:
+        print(f"effort saving (F/T work), median over {len(savings)} demos with a like-for-like comparison: "
+              f"{100 * np.median(savings):+.0f}%   goal >= {100 * GOAL_EFFORT_SAVING:.0f}%")
     if args.compare_bootstrap:
         ratio = np.median([r["converged_rft"] for r in rows]) / max(np.median([r["converged_none"] for r in rows]), 1)
         print(f"trials to converge, median: rft {np.median([r['converged_rft'] for r in rows]):.0f}, none "
