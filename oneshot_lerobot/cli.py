@@ -720,14 +720,16 @@ def build_parser() -> argparse.ArgumentParser:
     from .evaluation.selfeval import DEFAULT_TRIALS
     from .learning.qlearning import BOOTSTRAPS
 
-    p = sub.add_parser("self-eval", help="tune the scoop's orientation by Q-learning on twin trials (RFT-bootstrapped)",
+    p = sub.add_parser("self-eval", help="tune the scoop's orientation and depth by Q-learning on twin trials "
+                                         "(RFT-bootstrapped)",
                        description="Self-evaluation (paper section IV-A): trials of approach -> scoop -> retract on the "
-                                   "twin, containers and ball counts drawn per trial as in eval; at K waypoints of "
-                                   "the drag the robot picks a pitch change around the RFT least-resistance path "
-                                   "(or the demonstration's), is rewarded by reaching s* (what it saw the person "
-                                   "carry, weighed with the wrist F/T after the lift) and penalised by the effort "
-                                   "its F/T and joints measured. Writes --out: a policy folder whose scoop runs the "
-                                   "greedy profile, qtables/scoop_<class>.{npz,json}, selfeval/rollouts (a LeRobot "
+                                   "twin, containers and ball counts drawn per trial as in eval; at the entry the "
+                                   "robot picks the drag's depth (-6 to +2 mm) and at K waypoints of the drag a pitch "
+                                   "change around the RFT least-resistance path (or the demonstration's); it is "
+                                   "rewarded by reaching s* (what it saw the person carry, weighed with the wrist F/T "
+                                   "after the lift) and penalised by the effort its F/T and joints measured. Writes "
+                                   "--out: a policy folder whose scoop runs the greedy profile and depth, "
+                                   "qtables/scoop_<class>{,_depth}.{npz,json}, selfeval/rollouts (a LeRobot "
                                    "dataset, one episode per trial), plots and self_eval_report.json. With --offline "
                                    "--rollouts DIR it rebuilds the table from stored trials alone.")
     p.add_argument("--policy", default=None, help="policy folder to self-evaluate (from `oneshot learn`)")

@@ -133,6 +133,34 @@ def test_scoop_orientation_offsets_pitch_the_path_at_waypoints():
     assert np.array_equal(again_quat, base_quat) and np.array_equal(again_pos, base_pos)  # zeros: the path as before
 
 
+def test_scoop_depth_offset_lowers_the_drag_down_to_its_floor_clearance():
+    from oneshot_lerobot.skills.library import Scoop, hull_bottom, tool_hull
+
+    ctx = _context()
+    spec = SkillSpec.from_json(_entry("scoop"))
+    base_pos, base_quat = Scoop(spec, FPS).world_path(ctx)
+    hull = tool_hull(ctx.world.estimator.objects)
+    floor = float(ctx.world.frame(spec.reference_object)[0][2])
+    above = min(hull_bottom(hull, p, q) for p, q in zip(base_pos, base_quat)) - floor
+    clearance = ctx.gains.SCOOP_DEPTH_FLOOR_CLEARANCE
+    assert above > clearance + 0.002  # the test path has room for a 2 mm deeper drag
+    pos, quat = Scoop(spec.with_tunable("depth_offset", -0.002), FPS).world_path(ctx)
+    assert np.array_equal(quat, base_quat) and np.allclose(pos - base_pos, [0.0, 0.0, -0.002])
+    up, _ = Scoop(spec.with_tunable("depth_offset", 0.002), FPS).world_path(ctx)
+    assert np.allclose(up - base_pos, [0.0, 0.0, 0.002])
+    import dataclasses
+
+    low = np.array(spec.relative_trajectory)
+    low[:, 2] -= above - clearance - 0.004  # the same drag with 4 mm of room left above the clearance
+    low_spec = dataclasses.replace(spec, relative_trajectory=low)
+    low_pos, _ = Scoop(low_spec, FPS).world_path(ctx)
+    deepest, _ = Scoop(low_spec.with_tunable("depth_offset", -0.012), FPS).world_path(ctx)
+    assert np.allclose(deepest - low_pos, [0.0, 0.0, -0.004])  # 12 mm asked, the 4 mm of room given
+    assert spec.tunable_size("depth_offset") == 1 and "depth_offset" not in spec.tunables  # stored only where set
+    with pytest.raises(SkillSpecError, match="outside its bounds"):
+        spec.with_tunable("depth_offset", -0.05)
+
+
 def test_unscoop_pour_pitch_offset_is_full_at_the_peak_and_zero_at_the_ends():
     from oneshot_lerobot.skills.library import Unscoop
 
