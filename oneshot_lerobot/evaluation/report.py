@@ -41,6 +41,14 @@ def _g(kg: float | None) -> float | None:
     return None if kg is None else round(float(kg) * G_PER_KG, 3)
 
 
+def _ft_grams(ft: dict) -> dict[str, Any] | None:
+    """The F/T estimate in grams; its flags (e.g. `delivered_provisional`) stay flags."""
+    if not ft:
+        return None
+    return {(k if isinstance(v, bool) else k.removesuffix("_kg") + "_g"): (v if isinstance(v, bool) else _g(v))
+            for k, v in ft.items()}
+
+
 def per_episode_entry(m: EpisodeMetrics, video_path: str | None) -> dict[str, Any]:
     """LeRobot's per-episode keys first, then the task's metrics."""
     ft = m.ft_estimate or {}
@@ -64,7 +72,7 @@ def per_episode_entry(m: EpisodeMetrics, video_path: str | None) -> dict[str, An
         "in_flight_g": _g(m.in_flight_kg),
         "left_in_scoop_g": _g(m.left_in_scoop_kg),
         "initial_source_g": _g(m.initial_source_kg),
-        "ft_estimate_g": {k.removesuffix("_kg") + "_g": _g(v) for k, v in ft.items()} if ft else None,
+        "ft_estimate_g": _ft_grams(ft),
         "effort_j": m.effort_j,
         "skills": m.skills,
         "skill_timed_out": m.skill_timed_out,

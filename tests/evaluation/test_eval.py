@@ -312,3 +312,12 @@ def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
     assert time.time() - t0 < 20  # s: the workers were stopped, not waited for
     assert sorted(p.name for p in tmp_path.iterdir()) == ["policy", "scratch"]
     assert not list(scratch.glob("oneshot-episode-*")), "a stopped worker left its episode behind"
+
+
+def test_the_ft_estimate_in_grams_keeps_its_flags_as_flags():
+    """The runtime's `delivered_provisional` flag once came out as `delivered_provisional_g: 1000.0`."""
+    from oneshot_lerobot.evaluation.report import _ft_grams
+
+    ft = {"scooped_kg": 0.05, "delivered_kg": None, "lost_kg": 0.0011, "delivered_provisional": True}
+    assert _ft_grams(ft) == {"scooped_g": 50.0, "delivered_g": None, "lost_g": 1.1, "delivered_provisional": True}
+    assert _ft_grams({}) is None
