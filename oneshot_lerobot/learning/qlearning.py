@@ -36,7 +36,7 @@ The MDP, exactly as implemented (the README's "Self-evaluation" section says the
   of (s, a) is alpha_n = max(alpha, 1 / n): the running mean of the returns until it settles at alpha. Why: one
   trial's outcome is noisy (the same profile weighed 57 and 98 g on two ball beds), and a constant 0.5 makes the
   table follow the last trial or two.
-- **exploration**: epsilon-greedy per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
+- **exploration**: epsilon-greedy at the entry and per waypoint, epsilon_t = max(epsilon_min, epsilon_0 * decay^t) for trial t;
   greedy ties go to the smallest |a| (the base profile first). Q starts at 0: far above the return of a trial that
   misses s* (about -c2) and near that of one that reaches it (c1 minus its effort), so a change that missed is
   dropped for an untried one, and the first trials sweep the changes (0, -0.1, +0.1, -0.2, +0.2 at every waypoint;
