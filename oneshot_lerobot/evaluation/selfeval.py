@@ -1,4 +1,4 @@
-"""`oneshot self-eval`: the scoop's orientation tuned by Q-learning on twin trials, bootstrapped by RFT.
+"""`oneshot self-eval`: the scoop's orientation and depth tuned by Q-learning on twin trials, bootstrapped by RFT.
 
 A self-evaluation of policy P into P2 (paper section IV-A):
 1. s*: what the robot saw the person carry (P's `demo_goal.json`, `perception.quantity`), and the bed's surface;
@@ -6,9 +6,11 @@ A self-evaluation of policy P into P2 (paper section IV-A):
    demonstrated relative trajectory and the measured surface (`--bootstrap rft`), or the demonstration's (`none`);
 3. trials on the twin through the one runner (`trials.TrialJob`: approach -> scoop -> retract, the tool then held
    still and weighed), containers and ball counts drawn per trial as in eval, in batches that run in parallel;
-   the Q-learner (`learning.qlearning`) chooses each trial's pitch changes and learns from what the robot measured;
-4. P2: P's files with the scoop's `orientation_offsets` set to the greedy profile, the Q-table artefact
-   `qtables/scoop_<class>.{npz,json}` (class: the scoop's reference object class in the object database),
+   the Q-learner (`learning.qlearning`) chooses each trial's depth and pitch changes and learns from what the robot
+   measured;
+4. P2: P's files with the scoop's `orientation_offsets` (and `depth_offset`, where not 0) set to the greedy
+   profile, the Q-table artefacts `qtables/scoop_<class>.{npz,json}` (pitch) and `qtables/scoop_<class>_depth.*`
+   (the entry's depth; class: the scoop's reference object class in the object database),
    `selfeval/rollouts` (a LeRobot v3.0 dataset, one episode per trial, the learner's records in
    `meta/selfeval.json`), the plots, and `self_eval_report.json`.
 
@@ -176,9 +178,16 @@ def scoop_trial_job(folder: Path, twin, suite: EvalSuite, seed: int, offsets, de
 
 
 def tuned_scoop(spec, offsets, depth_offset_m: float):
-    """The scoop spec with the learned profile: its offsets, and its depth where not the demonstrated one."""
-    out = spec.with_tunable("orientation_offsets", tuple(offsets))
-    return out.with_tunable("depth_offset", float(depth_offset_m)) if depth_offset_m else out
+    """The scoop spec with the learned profile (the tunables `scoop_tunables` gives the trials)."""
+    for name, value in scoop_tunables(offsets, depth_offset_m).items():
+        spec = spec.with_tunable(name, value)
+    return spec
+
+
+def learned_fields(learner: ScoopQLearner) -> dict[str, Any]:
+    """The greedy profile and the tables, as the online and the offline reports both give them."""
+    return {"greedy_offsets": list(learner.greedy_offsets()), "q_table": learner.q.tolist(),
+            "greedy_depth_offset_m": learner.greedy_depth_offset(), "q_depth": learner.q_depth.tolist()}
 
 
 def _scoop_entry(result, index: int) -> dict:
@@ -272,7 +281,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
 
     greedy = learner.greedy_offsets()
     efforts = [p["ft_work_j"] for p in per_trial]
-    report = _report(folder, out, trials, bootstrap, seed, settings, learner, base, greedy, rft, goal, goal_kg,
+    report = _report(folder, out, trials, bootstrap, seed, settings, learner, base, rft, goal, goal_kg,
                      per_trial, efforts, greedy_history, suite, runner)
     tuned = sequence.replace_skill(index, tuned_scoop(spec, greedy, learner.greedy_depth_offset()))
     name = qtable_name(folder, spec)
@@ -337,7 +346,7 @@ def _artefacts(learner: ScoopQLearner, index: int, name: str, settings: QSetting
     return [pitch, depth]
 
 
-def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greedy, rft, goal, goal_kg, per_trial,
+def _report(folder, out, trials, bootstrap, seed, settings, learner, base, rft, goal, goal_kg, per_trial,
             efforts, greedy_history, suite, runner) -> dict[str, Any]:
     window = min(5, len(per_trial))
     first, last = per_trial[:window], per_trial[-window:]
@@ -350,8 +359,7 @@ def _report(folder, out, trials, bootstrap, seed, settings, learner, base, greed
         "trials": trials, "trial_kind": "full trials of approach -> scoop -> retract, then weighed (not branched)",
         "bootstrap": bootstrap, "seed": seed, "settings": settings.to_json(), "goal_kg": goal_kg,
         "goal": learner.goal.to_json(), "demo_goal": goal, "rft_path": rft,
-        "base_offsets": list(base), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
-        "greedy_depth_offset_m": learner.greedy_depth_offset(), "q_depth": learner.q_depth.tolist(),
+        "base_offsets": list(base), **learned_fields(learner),
         "converged_trial": converged_trial(greedy_history, efforts),
         "suite": suite.to_dict(), "runner": runner.describe(),
         "summary": {"window": window, "first_reached": f"{sum(r['reached'] for r in first)}/{window}",
@@ -474,9 +482,7 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
                                    meta["goal_kg"], int(meta["seed"]), len(records), Path(rollouts).resolve()):
             artefact.save(staging, overwrite=True)
         report = {"format": SELFEVAL_FORMAT, "offline": True, "rollouts": str(Path(rollouts).resolve()),
-                  "trials": len(records), "greedy_offsets": list(greedy), "q_table": learner.q.tolist(),
-                  "greedy_depth_offset_m": learner.greedy_depth_offset(), "q_depth": learner.q_depth.tolist(),
-                  "qtable": name, "wall_s": round(time.perf_counter() - t0, 2)}
+                  "trials": len(records), **learned_fields(learner), "qtable": name, "wall_s": round(time.perf_counter() - t0, 2)}
         (staging / pf.SELFEVAL_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         from ..learn import _write_lerobot_files
 

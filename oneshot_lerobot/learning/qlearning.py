@@ -269,6 +269,9 @@ class ScoopQLearner:
         if len(record.actions) != s.waypoints or len(record.waypoint_work_j) != s.waypoints:
             raise ValueError(f"trial {record.trial}: {len(record.actions)} actions and "
                              f"{len(record.waypoint_work_j)} works for {s.waypoints} waypoints")
+        d = record.depth_action
+        if not 0 <= d < len(s.depth_actions):  # checked before any entry of the tables changes
+            raise ValueError(f"trial {record.trial}: depth action {d} of {len(s.depth_actions)}")
         r = self.rewards(record)
         lam = s.trace_lambda
         ret = 0.0  # the lambda-return from the waypoint after k (0 after the last: the terminal state)
@@ -281,9 +284,6 @@ class ScoopQLearner:
             ret = r[k] + future
             self.visits[k, a] += 1
             self.q[k, a] += s.learning_rate(self.visits[k, a]) * (ret - self.q[k, a])
-        d = record.depth_action
-        if not 0 <= d < len(s.depth_actions):
-            raise ValueError(f"trial {record.trial}: depth action {d} of {len(s.depth_actions)}")
         ret = s.gamma * ((1.0 - lam) * float(self.q[0].max()) + lam * ret)  # the entry: reward 0, then waypoint 0
         self.visits_depth[d] += 1
         self.q_depth[d] += s.learning_rate(self.visits_depth[d]) * (ret - self.q_depth[d])

@@ -124,8 +124,10 @@ def test_the_entry_learns_the_depth_from_the_return_of_the_whole_trial():
     r = learner.update(hit)
     assert learner.q_depth[deeper] == pytest.approx(0.9 * sum(0.9 ** j * r[j] for j in range(5)))
     assert learner.greedy_depth() == deeper and learner.greedy_depth_offset() == pytest.approx(-0.004)
+    before = learner.q.copy(), learner.visits.copy()
     with pytest.raises(ValueError, match="depth action 9"):
         learner.update(TrialRecord(2, (2,) * 5, works, GOAL, 0.0, depth_action=9))
+    assert np.array_equal(learner.q, before[0]) and np.array_equal(learner.visits, before[1])  # nothing half-learned
     with pytest.raises(ValueError, match="exceed"):
         QSettings(depth_actions=(0.0, -0.05))
 
