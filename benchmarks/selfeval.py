@@ -78,7 +78,8 @@ def effort_probe(policy: Path, profiles: dict, trials: int, goal, runner, *, pai
         jobs = [scoop_trial_job(policy, twin, suite, s, offsets, depth) for s in seeds]
         results = run_trials(jobs, runner)
         rows = {r.seed: (goal.reached(r.weighed_kg or 0.0),
-                         next(s for s in r.skills if s["skill"] == "scoop")["ft_work_j"], r.joint_work_j)
+                         next(s for s in r.skills if s["skill"] == "scoop")["ft_work_j"], r.joint_work_j,
+                         r.weighed_kg or 0.0)
                 for r in results}
         by_seed[name] = rows
         met = [v for v in rows.values() if v[0]]
@@ -90,8 +91,46 @@ def effort_probe(policy: Path, profiles: dict, trials: int, goal, runner, *, pai
     both = [s for s in seeds if a[s][0] and b[s][0]]
     out["paired"] = {"profiles": list(pair), "seeds": len(both),
                      "ft_work_j": [float(np.median([x[s][1] for s in both])) if both else None for x in (a, b)],
-                     "joint_work_j": [float(np.median([x[s][2] for s in both])) if both else None for x in (a, b)]}
+                     "joint_work_j": [float(np.median([x[s][2] for s in both])) if both else None for x in (a, b)],
+                     # specific effort (the excavation literature's measure of bucket-filling effort): the work per
+                     # kilogram carried, summed over the same beds
+                     "ft_j_per_kg": [_per_kg(x, both, 1) for x in (a, b)],
+                     "joint_j_per_kg": [_per_kg(x, both, 2) for x in (a, b)],
+                     "weighed_g": [float(np.median([1000 * x[s][3] for s in both])) if both else None for x in (a, b)]}
     return out
+
+
+def _per_kg(rows: dict, seeds: list, column: int) -> float | None:
+    """Work (column 1: F/T, 2: joints) per kilogram weighed, summed over `seeds`."""
+    carried = sum(rows[s][3] for s in seeds)
+    return sum(rows[s][column] for s in seeds) / carried if seeds and carried > 0 else None
+
+
+def self_evaluation(policy: Path, out: Path, trials: int, bootstrap: str, runner, reuse: bool) -> tuple[dict, float]:
+    """`oneshot self-eval`'s report and its wall time (s); with `reuse`, the report a previous run of the same
+    length and bootstrap left at `out` (its own wall time)."""
+    from oneshot_lerobot.evaluation.selfeval import self_evaluate
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    stored = out / pf.SELFEVAL_REPORT_FILE
+    if reuse and stored.is_file():
+        report = json.loads(stored.read_text())
+        if report.get("trials") == trials and report.get("bootstrap") == bootstrap:
+            return report, float(report["wall_s"])
+    t0 = time.perf_counter()
+    result = self_evaluate(policy, out, trials=trials, bootstrap=bootstrap, runner=runner, overwrite=True,
+                           progress=False)
+    return result.report, time.perf_counter() - t0
+
+
+def greedy_settled(report: dict) -> int:
+    """The trial after which the greedy decisions never changed again (the convergence criterion without its
+    effort half: one trial's F/T work varies by about 17% from bed to bed, so a 5-trial running median rarely stays
+    within 5% of its final value until the last trials, whatever the learner does)."""
+    from oneshot_lerobot.learning.qlearning import converged_trial
+
+    history = [t["greedy_after"] for t in report["per_trial"]]
+    return converged_trial(history, [1.0] * len(history))
 
 
 def evaluate_cached(folder: Path, out: Path, suite, workers: int, reuse: bool = True) -> dict:
@@ -119,11 +158,13 @@ def main() -> int:
     parser.add_argument("--compare-bootstrap", action="store_true")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
+    parser.add_argument("--reuse", action="store_true",
+                        help="reuse the self-evaluation runs and evals a previous run of the same length left in "
+                             "--cache; the effort probe runs again")
     parser.add_argument("--before-only", action="store_true",
                         help="only learn and evaluate the untuned policies (cached for the full run)")
     args = parser.parse_args()
 
-    from oneshot_lerobot.evaluation.selfeval import self_evaluate
     from oneshot_lerobot.evaluation.suite import load_suite
     from oneshot_lerobot.learning.qlearning import Goal, QSettings
     from oneshot_lerobot.parallel import RunnerConfig
@@ -148,26 +189,25 @@ def main() -> int:
         goal = pf.read_demo_goal(policy)["carried"]
         perceived_g = 1000 * goal["mass_kg"]
         tuned = cache / str(seed) / "tuned"
-        t1 = time.perf_counter()
-        se = self_evaluate(policy, tuned, trials=args.trials, bootstrap="rft", runner=runner, overwrite=True,
-                           progress=False)
-        se_wall = time.perf_counter() - t1
+        se, se_wall = self_evaluation(policy, tuned, args.trials, "rft", runner, args.reuse)
         row = {"seed": seed, "demo_g": truth_g, "perceived_g": perceived_g,
                "perceived_err_grains": abs(perceived_g - truth_g) / (1000 * grain), "selfeval_wall_s": se_wall,
-               "converged_rft": se.report["converged_trial"], "greedy": se.report["greedy_offsets"]}
+               "converged_rft": se["converged_trial"], "greedy_settled_rft": greedy_settled(se),
+               "greedy": se["greedy_offsets"]}
         if args.compare_bootstrap:
-            none = self_evaluate(policy, cache / str(seed) / "tuned_none", trials=args.trials, bootstrap="none",
-                                 runner=runner, overwrite=True, progress=False)
-            row["converged_none"] = none.report["converged_trial"]
-        depth = se.report["greedy_depth_offset_m"]
+            none, _ = self_evaluation(policy, cache / str(seed) / "tuned_none", args.trials, "none", runner,
+                                      args.reuse)
+            row["converged_none"] = none["converged_trial"]
+            row["greedy_settled_none"] = greedy_settled(none)
+        depth = se["greedy_depth_offset_m"]
         probe = effort_probe(policy, {"untuned": ([0.0] * 5, 0.0), "demo": ([0.0] * 5, depth),
-                                      "learned": (se.report["greedy_offsets"], depth)},
+                                      "learned": (se["greedy_offsets"], depth)},
                              args.effort_trials, Goal.build(goal["mass_kg"], grain, QSettings()), runner,
                              pair=("demo", "learned"))
         row["effort"] = probe
         for name, folder in (("before", policy), ("after", tuned)):
             agg = evaluate_cached(folder, cache / str(seed) / f"eval_{name}", suite, args.workers,
-                                  reuse=name == "before")
+                                  reuse=name == "before" or args.reuse)
             row[f"success_{name}"] = agg["pc_success"]
             row[f"grams_{name}"] = agg["median_transferred_g"]
         row["wall_s"] = time.perf_counter() - t0
@@ -195,7 +235,7 @@ def main() -> int:
           f"(before {np.median(before):.2f}; per demo after {', '.join(format(x, '.2f') for x in ratios)})")
     print(f"perceived demonstrated quantity, median error: {np.median([r['perceived_err_grains'] for r in rows]):.1f} "
           f"grains   goal <= {GOAL_PERCEIVED_ERR_GRAINS:.0f}")
-    savings = []
+    savings, specific = [], []
     for r in rows:
         e = r["effort"]
         d, learned, paired = e["demo"], e["learned"], e.get("paired") or {}
@@ -207,13 +247,25 @@ def main() -> int:
                   f"goal >= {100 * GOAL_EFFORT_SAVING:.0f}%), joint work {j_l:.1f} vs {j_d:.1f} J "
                   f"({100 * (1 - j_l / j_d):+.0f}% saved), learned vs the demonstration's orientation at the learned "
                   f"depth ({d['depth_mm']:+.0f} mm) on the {paired['seeds']} beds where both met s*")
+            if paired.get("ft_j_per_kg"):
+                (sd, sl), (jd, jl), (gd, gl) = paired["ft_j_per_kg"], paired["joint_j_per_kg"], paired["weighed_g"]
+                specific.append(1 - sl / sd)
+                print(f"   per kilogram carried on those beds (median {gl:.0f} g learned, {gd:.0f} g demonstration): "
+                      f"F/T {sl:.2f} vs {sd:.2f} J/kg ({100 * (1 - sl / sd):+.0f}%), joints {jl:.0f} vs {jd:.0f} J/kg "
+                      f"({100 * (1 - jl / jd):+.0f}%)")
         else:
             print(f"effort, demo seed {r['seed']}: s* met by the demonstration's orientation {d['met']}/{d['of']}, "
                   f"learned {learned['met']}/{learned['of']}, never both on one bed: no like-for-like comparison")
     if savings:
         print(f"effort saving (F/T work), median over {len(savings)} demos with a like-for-like comparison: "
               f"{100 * np.median(savings):+.0f}%   goal >= {100 * GOAL_EFFORT_SAVING:.0f}%")
+    if specific:
+        print(f"specific effort (F/T work per kilogram carried, the excavation literature's measure), median saving "
+              f"over the same demos: {100 * np.median(specific):+.0f}%   (beside the goal above, not instead of it)")
     if args.compare_bootstrap:
+        settled = [np.median([r[f"greedy_settled_{b}"] for r in rows]) for b in ("rft", "none")]
+        print(f"greedy decisions unchanged from trial, median: rft {settled[0]:.0f}, none {settled[1]:.0f} "
+              f"(the criterion below without its effort half)")
         ratio = np.median([r["converged_rft"] for r in rows]) / max(np.median([r["converged_none"] for r in rows]), 1)
         print(f"trials to converge, median: rft {np.median([r['converged_rft'] for r in rows]):.0f}, none "
               f"{np.median([r['converged_none'] for r in rows]):.0f}: ratio {ratio:.2f}   goal <= {GOAL_BOOTSTRAP_RATIO}")
