@@ -1,0 +1,239 @@
+"""What the twin allows: measured limits beside the goals of issues 11 and 12 that this twin's physics bounds.
+
+Three measurements, each printed beside the goal it bounds:
+
+1. **Fill spread** (coaching's "|transferred - G| <= 5 g in >= 80% of 20 eval episodes"). The self-evaluated
+   policy of each demo seed (cached by benchmarks/selfeval.py under --cache) at its greedy profile, and 2 mm
+   shallower and deeper, is weighed after the retract on --beds trial beds of the default eval suite (containers
+   moved up to +-5 cm, 270-330 balls). The pour empties the scoop (F/T delivered error 0.3 g), so what one open-loop
+   setting delivers is what it scooped; the best share within +-5 g ANY fixed goal could reach with that setting is
+   the share of beds inside the best 10 g window of the weighed grams (an oracle that picks the goal after seeing
+   them): the ceiling of an open-loop coached policy at that setting. Also with the scoop following the bed's
+   measured surface (`SCOOP_SURFACE_FOLLOW` 1.0 instead of 0).
+2. **Pour** (coaching the unscoop's pitch to a partial pour): the demo policy's unscoop over the target, tilting at
+   the default rate and 4x slower; the time between 10% and 90% of the payload leaving the scoop and the largest
+   share that left in one control step (33 ms). A pour that empties in a step or two cannot be stopped part way.
+3. **Effort** (self-evaluation's ">= 20% less resistance work than the demonstration's orientation where the
+   demonstration's quantity is met"): over the stored self-evaluation trials of each demo seed (both bootstraps),
+   the least-squares fit of the trial's scoop F/T work on its weighed payload and drag depth, the variance the five
+   waypoint pitches add to it, and the most the fitted pitch terms can save at the demonstrated quantity with every
+   waypoint at its better bound (+-0.35 rad from the demonstration); beside it the RFT least-resistance path's predicted saving.
+
+Run:  .venv/bin/python benchmarks/twin_limits.py [--seeds 0 101 202 303 404] [--beds 10]
+      (after benchmarks/selfeval.py has filled --cache; about 15 minutes on 2 cores)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("SVT_LOG", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+GOAL_WITHIN_PC = 80.0
+TOLERANCE_G = 5.0
+GOAL_EFFORT_SAVING = 0.20
+DEPTH_STEP_M = 0.002  # the settings beside the greedy one: this much shallower and deeper
+BED_SEED_BASE = 910_000  # trial beds no other benchmark draws
+POUR_SLOWDOWN = 4.0  # the slow pour: the unscoop's tilt this many times slower than the default
+CONTROL_STEP_S = 1 / 30.0
+
+
+def best_window_share(grams, tolerance_g: float = TOLERANCE_G) -> tuple[float, float]:
+    """The largest share of `grams` inside one window of +-tolerance_g, and the window's centre (the goal an
+    oracle would pick after seeing the outcomes)."""
+    import numpy as np
+
+    g = np.sort(np.asarray(grams, float))
+    best, centre = 0, float(g[0]) if len(g) else 0.0
+    for i, lo in enumerate(g):
+        n = int(np.searchsorted(g, lo + 2 * tolerance_g, side="right")) - i
+        if n > best:
+            best, centre = n, float(lo + tolerance_g)
+    return best / max(len(g), 1), centre
+
+
+def with_gains(policy: Path, out: Path, gains: dict) -> Path:
+    """A copy of the policy folder whose config sets these runtime gains (cached)."""
+    if not (out / "config.json").is_file():
+        shutil.rmtree(out, ignore_errors=True)
+        shutil.copytree(policy, out)
+        config = json.loads((out / "config.json").read_text())
+        config["skill_gains"] = {**config.get("skill_gains", {}), **gains}
+        (out / "config.json").write_text(json.dumps(config, indent=1))
+    return out
+
+
+def fill_spread(seeds, cache: Path, beds: int, runner) -> list[dict]:
+    import numpy as np
+
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.selfeval import scoop_trial_job
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.evaluation.trials import run_trials
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    suite = load_suite()
+    bed_seeds = [BED_SEED_BASE + i for i in range(beds)]
+    jobs, keys = [], []
+    for seed in seeds:
+        tuned = cache / str(seed) / "tuned"
+        report = json.loads((tuned / pf.SELFEVAL_REPORT_FILE).read_text())
+        offsets, depth = report["greedy_offsets"], report["greedy_depth_offset_m"]
+        variants = [("greedy", tuned, depth), ("2 mm shallower", tuned, depth + DEPTH_STEP_M),
+                    ("2 mm deeper", tuned, depth - DEPTH_STEP_M),
+                    ("greedy, following the surface",
+                     with_gains(tuned, cache / str(seed) / "tuned_follow", {"SCOOP_SURFACE_FOLLOW": 1.0}), depth)]
+        for name, folder, d in variants:
+            twin = nominal_twin(folder)
+            for bed in bed_seeds:
+                jobs.append(scoop_trial_job(folder, twin, suite, bed, offsets, d))
+                keys.append((seed, name, d))
+    results = run_trials(jobs, runner, progress=True)
+    grouped: dict[tuple, list[float]] = {}
+    for key, result in zip(keys, results):
+        grouped.setdefault(key, []).append(1000 * (result.weighed_kg or 0.0))
+    rows = []
+    for (seed, name, d), grams in grouped.items():
+        share, centre = best_window_share(grams)
+        rows.append({"seed": seed, "setting": name, "depth_mm": 1000 * d, "grams": grams,
+                     "mean_g": float(np.mean(grams)), "sd_g": float(np.std(grams)), "best_share": share,
+                     "best_goal_g": centre})
+    return rows
+
+
+def pour_speed(seed: int, cache: Path, runner) -> list[dict]:
+    import numpy as np
+
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.evaluation.trials import TrialJob, run_trials
+    from oneshot_lerobot.skills.library import SkillGains
+
+    suite = load_suite()
+    tuned = cache / str(seed) / "tuned"
+    scale = SkillGains().UNSCOOP_TIME_SCALE
+    variants = [("default tilt", tuned),
+                (f"{POUR_SLOWDOWN:g}x slower tilt",
+                 with_gains(tuned, cache / str(seed) / "tuned_slow_pour", {"UNSCOOP_TIME_SCALE": scale * POUR_SLOWDOWN}))]
+    jobs, names = [], []
+    for name, folder in variants:
+        for bed in (BED_SEED_BASE, BED_SEED_BASE + 1):
+            jobs.append(TrialJob(str(folder), nominal_twin(folder), seed=bed, n_balls=suite.ball_count_for(bed),
+                                 container_shift_m=suite.container_shift_m, stop_skill="unscoop", trace=True,
+                                 max_steps=3 * suite.max_episode_steps))
+            names.append(name)
+    rows = []
+    for name, result in zip(names, run_trials(jobs, runner)):
+        held = np.array([1000 * t["mass"]["scoop"] for t in result.trace if t["skill"] == "unscoop"])
+        if not len(held) or held[0] <= 0:
+            continue
+        start = held[0]
+        first, last = int(np.argmax(held < 0.9 * start)), int(np.argmax(held < 0.1 * start))
+        rows.append({"setting": name, "payload_g": float(start), "fall_s": (last - first) * CONTROL_STEP_S,
+                     "largest_step_share": float(np.max(-np.diff(held)) / start)})
+    return rows
+
+
+def effort_fit(seeds, cache: Path) -> list[dict]:
+    """Work ~ a + b * weighed + c * depth (+ pitch terms) over the stored trials of both bootstraps."""
+    import numpy as np
+
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+    from oneshot_lerobot.skills.spec import SCOOP_OFFSET_LIMIT
+
+    rows = []
+    for seed in seeds:
+        trials, goal_g, rft_saving = [], None, None
+        for run in ("tuned", "tuned_none"):
+            path = cache / str(seed) / run / pf.SELFEVAL_REPORT_FILE
+            if not path.is_file():
+                continue
+            report = json.loads(path.read_text())
+            trials += report["per_trial"]
+            goal_g = 1000 * report["goal"]["s_star_kg"]
+            if report.get("rft_path"):
+                rft_saving = report["rft_path"]["work_saving"]
+        if len(trials) < 12:
+            continue
+        work = np.array([t["ft_work_j"] for t in trials])
+        base = np.array([[1.0, 1000 * t["weighed_kg"], 1000 * t["depth_offset_m"]] for t in trials])
+        pitch = np.array([t["offsets_rad"] for t in trials])
+        full = np.hstack([base, pitch])
+
+        def r2(x):
+            coef = np.linalg.lstsq(x, work, rcond=None)[0]
+            return 1 - ((work - x @ coef) ** 2).sum() / ((work - work.mean()) ** 2).sum(), coef
+
+        r2_base, _ = r2(base)
+        r2_full, coef = r2(full)
+        at_goal = coef[0] + coef[1] * goal_g + coef[2] * float(np.median(base[:, 2]))
+        most_saved = float(np.abs(coef[3:]).sum() * SCOOP_OFFSET_LIMIT)  # every waypoint at its best bound
+        rows.append({"seed": seed, "trials": len(trials), "r2_fill_depth": float(r2_base), "r2_with_pitch": float(r2_full),
+                     "work_at_goal_j": float(at_goal), "pitch_saving_max": most_saved / at_goal if at_goal > 0 else None,
+                     "j_per_g": float(coef[1]), "rft_saving": rft_saving})
+    return rows
+
+
+def main() -> int:
+    import numpy as np
+
+    from oneshot_lerobot.parallel import RunnerConfig
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 101, 202, 303, 404])
+    parser.add_argument("--beds", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
+    args = parser.parse_args()
+    cache = Path(args.cache)
+    missing = [s for s in args.seeds if not (cache / str(s) / "tuned" / "self_eval_report.json").is_file()]
+    if missing:
+        print(f"no self-evaluated policy in {cache} for demo seeds {missing}: run benchmarks/selfeval.py first",
+              file=sys.stderr)
+        return 2
+    runner = RunnerConfig(workers=args.workers)
+
+    effort = effort_fit(args.seeds, cache)
+    pours = pour_speed(args.seeds[0], cache, runner)
+    spread = fill_spread(args.seeds, cache, args.beds, runner)
+    (cache / "twin_limits.json").write_text(json.dumps({"effort": effort, "pour": pours, "fill": spread}, indent=1))
+
+    print(f"\n== 1. fill spread: weighed after the retract on {args.beds} beds of the default suite (containers +-5 cm, "
+          f"270-330 balls) ==")
+    for r in spread:
+        print(f"demo seed {r['seed']:>3}, {r['setting']:<31} ({r['depth_mm']:+.0f} mm): {r['mean_g']:5.1f} g, sd "
+              f"{r['sd_g']:4.1f} g; best +-{TOLERANCE_G:g} g window {100 * r['best_share']:3.0f}% "
+              f"(around {r['best_goal_g']:.0f} g)")
+    ceiling = np.median([max(r["best_share"] for r in spread if r["seed"] == s) for s in args.seeds])
+    print(f"open-loop ceiling, median over demos of the best setting's best window: {100 * ceiling:.0f}%   "
+          f"goal >= {GOAL_WITHIN_PC:.0f}% within +-{TOLERANCE_G:g} g")
+
+    print(f"\n== 2. pour (demo seed {args.seeds[0]}'s self-evaluated policy, unscoop over the target) ==")
+    for r in pours:
+        print(f"{r['setting']:<17}: {r['payload_g']:.0f} g left the scoop within {r['fall_s']:.2f} s (10% -> 90%); "
+              f"the largest single control step took {100 * r['largest_step_share']:.0f}% of it")
+
+    print("\n== 3. effort: scoop F/T work over the stored self-evaluation trials (both bootstraps) ==")
+    for r in effort:
+        rft = "" if r["rft_saving"] is None else f"; the RFT least-resistance path predicts {100 * r['rft_saving']:.1f}%"
+        print(f"demo seed {r['seed']:>3}: {r['trials']} trials; payload and depth explain R^2 {r['r2_fill_depth']:.2f} "
+              f"of the work ({1000 * r['j_per_g']:.1f} mJ per gram carried), the five pitches add "
+              f"{r['r2_with_pitch'] - r['r2_fill_depth']:+.2f}; the fitted pitch terms save at most "
+              f"{100 * r['pitch_saving_max']:.0f}% at s*{rft}")
+    saving = np.median([r["pitch_saving_max"] for r in effort])
+    print(f"largest saving the orientation can make at equal fill, median over demos: {100 * saving:.0f}%   "
+          f"goal >= {100 * GOAL_EFFORT_SAVING:.0f}%")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
