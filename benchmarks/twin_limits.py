@@ -11,13 +11,16 @@ Three measurements, each printed beside the goal it bounds:
    them): the ceiling of an open-loop coached policy at that setting. Also with the scoop following the bed's
    measured surface (`SCOOP_SURFACE_FOLLOW` 1.0 instead of 0).
 2. **Pour** (coaching the unscoop's pitch to a partial pour): the demo policy's unscoop over the target, tilting at
-   the default rate and 4x slower; the time between 10% and 90% of the payload leaving the scoop and the largest
-   share that left in one control step (33 ms). A pour that empties in a step or two cannot be stopped part way.
+   the default rate and 4x slower; the time between 10% and 90% of the payload leaving the scoop and the most that
+   left in one control step (33 ms): a pour that sheds more than the +-5 g band in one step cannot be stopped
+   inside it, whatever the stop signal.
 3. **Effort** (self-evaluation's ">= 20% less resistance work than the demonstration's orientation where the
    demonstration's quantity is met"): over the stored self-evaluation trials of each demo seed (both bootstraps),
    the least-squares fit of the trial's scoop F/T work on its weighed payload and drag depth, the variance the five
-   waypoint pitches add to it, and the most the fitted pitch terms can save at the demonstrated quantity with every
-   waypoint at its better bound (+-0.35 rad from the demonstration); beside it the RFT least-resistance path's predicted saving.
+   waypoint pitches add to it, and, at the demonstrated quantity, the least fitted work among the pitch profiles the
+   trials tried against the demonstration's orientation; that profile is then run beside the demonstration's
+   orientation at the learned depth on --beds beds (the least of some twenty noisy fitted values is optimistic: the
+   run says what it is worth). Beside them, the RFT least-resistance path's predicted saving.
 
 Run:  .venv/bin/python benchmarks/twin_limits.py [--seeds 0 101 202 303 404] [--beds 10]
       (after benchmarks/selfeval.py has filled --cache; about 15 minutes on 2 cores)
@@ -45,6 +48,9 @@ DEPTH_STEP_M = 0.002  # the settings beside the greedy one: this much shallower 
 BED_SEED_BASE = 910_000  # trial beds no other benchmark draws
 POUR_SLOWDOWN = 4.0  # the slow pour: the unscoop's tilt this many times slower than the default
 CONTROL_STEP_S = 1 / 30.0
+PARTS = ("fill", "pour", "effort")
+MIN_FIT_R2 = 0.5  # a fit explaining less of the work says nothing about what the orientation saves
+RESULTS_FILE = "twin_limits.json"  # under --cache: each part's last results (a run of some --parts prints all)
 
 
 def best_window_share(grams, tolerance_g: float = TOLERANCE_G) -> tuple[float, float]:
@@ -139,16 +145,18 @@ def pour_speed(seed: int, cache: Path, runner) -> list[dict]:
         start = held[0]
         first, last = int(np.argmax(held < 0.9 * start)), int(np.argmax(held < 0.1 * start))
         rows.append({"setting": name, "payload_g": float(start), "fall_s": (last - first) * CONTROL_STEP_S,
-                     "largest_step_share": float(np.max(-np.diff(held)) / start)})
+                     "largest_step_g": float(np.max(-np.diff(held)))})
     return rows
 
 
 def effort_fit(seeds, cache: Path) -> list[dict]:
-    """Work ~ a + b * weighed + c * depth (+ pitch terms) over the stored trials of both bootstraps."""
+    """Work ~ a + b * weighed + c * depth (+ the five pitch offsets) over the stored trials of both bootstraps, and
+    the profile among those tried whose fitted work at s* (median depth) is least, against the demonstration's
+    orientation under the same fit: what orientation alone could save at equal fill, within what was tried (the
+    fit is linear, so it is not extrapolated beyond the tried profiles)."""
     import numpy as np
 
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
-    from oneshot_lerobot.skills.spec import SCOOP_OFFSET_LIMIT
 
     rows = []
     for seed in seeds:
@@ -169,18 +177,65 @@ def effort_fit(seeds, cache: Path) -> list[dict]:
         pitch = np.array([t["offsets_rad"] for t in trials])
         full = np.hstack([base, pitch])
 
-        def r2(x):
+        def fit(x):
             coef = np.linalg.lstsq(x, work, rcond=None)[0]
             return 1 - ((work - x @ coef) ** 2).sum() / ((work - work.mean()) ** 2).sum(), coef
 
-        r2_base, _ = r2(base)
-        r2_full, coef = r2(full)
-        at_goal = coef[0] + coef[1] * goal_g + coef[2] * float(np.median(base[:, 2]))
-        most_saved = float(np.abs(coef[3:]).sum() * SCOOP_OFFSET_LIMIT)  # every waypoint at its best bound
-        rows.append({"seed": seed, "trials": len(trials), "r2_fill_depth": float(r2_base), "r2_with_pitch": float(r2_full),
-                     "work_at_goal_j": float(at_goal), "pitch_saving_max": most_saved / at_goal if at_goal > 0 else None,
-                     "j_per_g": float(coef[1]), "rft_saving": rft_saving})
+        r2_base, _ = fit(base)
+        r2_full, coef = fit(full)
+        fixed = coef[0] + coef[1] * goal_g + coef[2] * float(np.median(base[:, 2]))
+        tried = np.unique(np.round(pitch, 6), axis=0)
+        fitted = fixed + tried @ coef[3:]
+        least = float(fitted.min())
+        rows.append({"seed": seed, "trials": len(trials), "best_tried_offsets": tried[int(np.argmin(fitted))].tolist(),
+                     "r2_fill_depth": float(r2_base),
+                     "r2_with_pitch": float(r2_full), "demo_orientation_j": float(fixed), "least_tried_j": least,
+                     "profiles_tried": len(tried),
+                     "saving_tried": 1 - least / fixed if fixed > 0 and r2_full >= MIN_FIT_R2 else None,
+                     "j_per_g": float(coef[1]),
+                     "rft_saving": rft_saving})
     return rows
+
+
+def effort_check(rows: list[dict], cache: Path, beds: int, runner) -> None:
+    """The fit's best profile run for real beside the demonstration's orientation, both at the learned depth, on the
+    same beds: the median F/T work and payload over the beds where both met s* (what the fit predicted, measured)."""
+    import numpy as np
+
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.selfeval import scoop_trial_job
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.evaluation.trials import run_trials
+    from oneshot_lerobot.learning.qlearning import Goal, QSettings
+    from oneshot_lerobot.perception.quantity import DEFAULT_MEDIUM
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    suite = load_suite()
+    bed_seeds = [BED_SEED_BASE + i for i in range(beds)]
+    checked = [r for r in rows if r["saving_tried"] is not None]
+    jobs, keys = [], []
+    for r in checked:
+        policy = cache / str(r["seed"]) / "policy"
+        depth = json.loads((cache / str(r["seed"]) / "tuned" / pf.SELFEVAL_REPORT_FILE).read_text())[
+            "greedy_depth_offset_m"]
+        twin = nominal_twin(policy)
+        for name, offsets in (("demo", [0.0] * len(r["best_tried_offsets"])), ("fit", r["best_tried_offsets"])):
+            for bed in bed_seeds:
+                jobs.append(scoop_trial_job(policy, twin, suite, bed, offsets, depth))
+                keys.append((r["seed"], name, bed))
+    outcome = {}
+    for key, result in zip(keys, run_trials(jobs, runner, progress=True)):
+        outcome[key] = (result.weighed_kg or 0.0, next(x for x in result.skills if x["skill"] == "scoop")["ft_work_j"])
+    for r in checked:
+        policy = cache / str(r["seed"]) / "policy"
+        goal = Goal.build(pf.read_demo_goal(policy)["carried"]["mass_kg"], DEFAULT_MEDIUM.grain_mass_kg, QSettings())
+        both = [b for b in bed_seeds if all(goal.reached(outcome[(r["seed"], n, b)][0]) for n in ("demo", "fit"))]
+        r["measured_beds"], r["beds_run"] = len(both), beds
+        if both:
+            work = [float(np.median([outcome[(r["seed"], n, b)][1] for b in both])) for n in ("demo", "fit")]
+            carried = [float(np.median([1000 * outcome[(r["seed"], n, b)][0] for b in both])) for n in ("demo", "fit")]
+            r["measured_saving"] = 1 - work[1] / work[0]
+            r["measured_carried_g"] = carried
 
 
 def main() -> int:
@@ -193,6 +248,8 @@ def main() -> int:
     parser.add_argument("--beds", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
+    parser.add_argument("--parts", nargs="*", choices=PARTS, default=list(PARTS),
+                        help="which measurements to run (none: print the stored results)")
     args = parser.parse_args()
     cache = Path(args.cache)
     missing = [s for s in args.seeds if not (cache / str(s) / "tuned" / "self_eval_report.json").is_file()]
@@ -202,36 +259,57 @@ def main() -> int:
         return 2
     runner = RunnerConfig(workers=args.workers)
 
-    effort = effort_fit(args.seeds, cache)
-    pours = pour_speed(args.seeds[0], cache, runner)
-    spread = fill_spread(args.seeds, cache, args.beds, runner)
-    (cache / "twin_limits.json").write_text(json.dumps({"effort": effort, "pour": pours, "fill": spread}, indent=1))
+    stored = cache / RESULTS_FILE
+    results = json.loads(stored.read_text()) if stored.is_file() else {}  # parts not run now: the last run's
+    if "effort" in args.parts:
+        results["effort"] = effort_fit(args.seeds, cache)
+        effort_check(results["effort"], cache, args.beds, runner)
+    if "pour" in args.parts:
+        results["pour"] = pour_speed(args.seeds[0], cache, runner)
+    if "fill" in args.parts:
+        results["fill"] = fill_spread(args.seeds, cache, args.beds, runner)
+    stored.write_text(json.dumps(results, indent=1))
+    effort, pours, spread = (results.get(k, []) for k in ("effort", "pour", "fill"))
 
-    print(f"\n== 1. fill spread: weighed after the retract on {args.beds} beds of the default suite (containers +-5 cm, "
-          f"270-330 balls) ==")
+    print(f"\n== 1. fill spread: weighed after the retract on {len(spread[0]['grams']) if spread else 0} beds of the "
+          f"default suite (containers +-5 cm, 270-330 balls) ==")
     for r in spread:
         print(f"demo seed {r['seed']:>3}, {r['setting']:<31} ({r['depth_mm']:+.0f} mm): {r['mean_g']:5.1f} g, sd "
               f"{r['sd_g']:4.1f} g; best +-{TOLERANCE_G:g} g window {100 * r['best_share']:3.0f}% "
               f"(around {r['best_goal_g']:.0f} g)")
-    ceiling = np.median([max(r["best_share"] for r in spread if r["seed"] == s) for s in args.seeds])
+    ceiling = np.median([max(r["best_share"] for r in spread if r["seed"] == s) for s in {r["seed"] for r in spread}])
     print(f"open-loop ceiling, median over demos of the best setting's best window: {100 * ceiling:.0f}%   "
           f"goal >= {GOAL_WITHIN_PC:.0f}% within +-{TOLERANCE_G:g} g")
 
     print(f"\n== 2. pour (demo seed {args.seeds[0]}'s self-evaluated policy, unscoop over the target) ==")
     for r in pours:
-        print(f"{r['setting']:<17}: {r['payload_g']:.0f} g left the scoop within {r['fall_s']:.2f} s (10% -> 90%); "
-              f"the largest single control step took {100 * r['largest_step_share']:.0f}% of it")
+        print(f"{r['setting']:<17}: {r['payload_g']:.0f} g left the scoop within {r['fall_s']:.2f} s (10% -> 90%), "
+              f"up to {r['largest_step_g']:.0f} g in one control step (33 ms); a partial pour stopped within "
+              f"+-{TOLERANCE_G:g} g needs less than {2 * TOLERANCE_G:g} g per step")
 
     print("\n== 3. effort: scoop F/T work over the stored self-evaluation trials (both bootstraps) ==")
     for r in effort:
         rft = "" if r["rft_saving"] is None else f"; the RFT least-resistance path predicts {100 * r['rft_saving']:.1f}%"
+        saving = (f"n/a (the fit explains R^2 {r['r2_with_pitch']:.2f} < {MIN_FIT_R2})" if r["saving_tried"] is None
+                  else f"{100 * r['saving_tried']:.0f}%")
         print(f"demo seed {r['seed']:>3}: {r['trials']} trials; payload and depth explain R^2 {r['r2_fill_depth']:.2f} "
-              f"of the work ({1000 * r['j_per_g']:.1f} mJ per gram carried), the five pitches add "
-              f"{r['r2_with_pitch'] - r['r2_fill_depth']:+.2f}; the fitted pitch terms save at most "
-              f"{100 * r['pitch_saving_max']:.0f}% at s*{rft}")
-    saving = np.median([r["pitch_saving_max"] for r in effort])
-    print(f"largest saving the orientation can make at equal fill, median over demos: {100 * saving:.0f}%   "
-          f"goal >= {100 * GOAL_EFFORT_SAVING:.0f}%")
+              f"of the work ({1000 * r['j_per_g']:+.1f} mJ per gram carried), the five pitches add "
+              f"{r['r2_with_pitch'] - r['r2_fill_depth']:+.2f}; at s* the best of the {r['profiles_tried']} profiles "
+              f"tried is fitted {saving} below the demonstration's orientation{rft}")
+        if r.get("measured_beds"):
+            (cd, cf) = r["measured_carried_g"]
+            print(f"   run on {r['beds_run']} beds at the learned depth, the {r['measured_beds']} where both met s*: "
+                  f"{100 * r['measured_saving']:+.0f}% F/T work (carried {cf:.0f} vs {cd:.0f} g)")
+        elif "measured_beds" in r:
+            print(f"   run on {r['beds_run']} beds at the learned depth: never both met s* on one bed")
+    savings = [r["saving_tried"] for r in effort if r["saving_tried"] is not None]
+    measured = [r["measured_saving"] for r in effort if r.get("measured_beds")]
+    if savings:
+        print(f"saving the orientation alone makes at equal fill, best tried profile, median over {len(savings)} demos: "
+              f"{100 * np.median(savings):.0f}% (a linear fit's estimate)")
+    if measured:
+        print(f"the same profiles run beside the demonstration's orientation, median over {len(measured)} demos: "
+              f"{100 * np.median(measured):+.0f}% F/T work   goal >= {100 * GOAL_EFFORT_SAVING:.0f}% less")
     return 0
 
 
