@@ -68,6 +68,18 @@ DEPTH_TABLE_SUFFIX = "_depth"  # qtables/scoop_<class>_depth.*: the entry's dept
 PLOTS = {"learning": "learning.png", "pitch": "pitch_profiles.png"}
 
 
+def unreached_warning(per_trial: list[dict[str, Any]]) -> str | None:
+    """The warning a run gets when no trial reached s*: every return was then a miss, the binary goal state gave
+    the learner no direction towards filling, and the effort term favoured the emptiest profile (demo seed 0 with
+    surface following: 24 misses, a greedy profile that carried 10 g). None when some trial reached it."""
+    if not per_trial or any(t.get("reached") for t in per_trial):
+        return None
+    most = max(float(t.get("weighed_kg", 0.0)) for t in per_trial)
+    return (f"warning: no trial of {len(per_trial)} reached s* (the most weighed {1000 * most:.0f} g), so the greedy "
+            "profile only minimises effort and may carry nothing; run more --trials, or check the demonstrated "
+            "quantity in demo_goal.json against what this scoop carries")
+
+
 class SelfEvalError(OneShotError, ValueError):
     """Bad input to self-evaluation (no scoop skill, no trials, not a self-evaluation dataset): one line."""
 
@@ -90,6 +102,7 @@ class SelfEvalResult:
             f"{s['first_ft_work_j']:.3f} J, weighed {s['first_weighed_g']:.1f} g",
             f"last {s['window']} trials:  s* reached {s['last_reached']}, scoop F/T work median "
             f"{s['last_ft_work_j']:.3f} J, weighed {s['last_weighed_g']:.1f} g",
+            *([warning] if (warning := unreached_warning(r.get("per_trial", []))) else []),
             f"converged after {r['converged_trial']} trials; wall {r['wall_s']:.0f} s",
             f"policy folder: {self.out} (Q-table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
             f"trial dataset: {self.out / ROLLOUTS_DIR}",

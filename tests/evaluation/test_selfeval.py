@@ -56,6 +56,20 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
         assert (tuned.out / pf.SELFEVAL_DIR / plot).stat().st_size > 1000
 
 
+def test_a_run_where_no_trial_reached_s_star_says_so_and_one_that_did_does_not(tuned):
+    from oneshot_lerobot.evaluation.selfeval import SelfEvalResult, unreached_warning
+
+    missed = [{"reached": False, "weighed_kg": w} for w in (0.004, 0.066, 0.0)]
+    warning = unreached_warning(missed)
+    assert warning is not None and "no trial of 3 reached s*" in warning and "66 g" in warning
+    assert unreached_warning([*missed, {"reached": True, "weighed_kg": 0.1}]) is None
+    assert unreached_warning([]) is None
+    reached = any(t["reached"] for t in tuned.report["per_trial"])
+    report = {**tuned.report, "per_trial": missed}
+    assert any("no trial of 3 reached" in line for line in SelfEvalResult(tuned.out, report).lines())
+    assert any(line.startswith("warning:") for line in tuned.lines()) is (not reached)
+
+
 def test_the_trial_dataset_is_a_lerobot_dataset_with_one_episode_per_trial(tuned):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
