@@ -160,7 +160,7 @@ def effort_fit(seeds, cache: Path) -> list[dict]:
 
     rows = []
     for seed in seeds:
-        trials, goal_g, rft_saving = [], None, None
+        trials, goal_g, rft_saving, learned_depth = [], None, None, 0.0
         for run in ("tuned", "tuned_none"):
             path = cache / str(seed) / run / pf.SELFEVAL_REPORT_FILE
             if not path.is_file():
@@ -168,6 +168,8 @@ def effort_fit(seeds, cache: Path) -> list[dict]:
             report = json.loads(path.read_text())
             trials += report["per_trial"]
             goal_g = 1000 * report["goal"]["s_star_kg"]
+            if run == "tuned":  # the RFT-bootstrapped run: the policy the other figures judge
+                learned_depth = report["greedy_depth_offset_m"]
             if report.get("rft_path"):
                 rft_saving = report["rft_path"]["work_saving"]
         if len(trials) < 12:
@@ -188,6 +190,7 @@ def effort_fit(seeds, cache: Path) -> list[dict]:
         fitted = fixed + tried @ coef[3:]
         least = float(fitted.min())
         rows.append({"seed": seed, "trials": len(trials), "best_tried_offsets": tried[int(np.argmin(fitted))].tolist(),
+                     "learned_depth_m": learned_depth,
                      "r2_fill_depth": float(r2_base),
                      "r2_with_pitch": float(r2_full), "demo_orientation_j": float(fixed), "least_tried_j": least,
                      "profiles_tried": len(tried),
@@ -216,8 +219,7 @@ def effort_check(rows: list[dict], cache: Path, beds: int, runner) -> None:
     jobs, keys = [], []
     for r in checked:
         policy = cache / str(r["seed"]) / "policy"
-        depth = json.loads((cache / str(r["seed"]) / "tuned" / pf.SELFEVAL_REPORT_FILE).read_text())[
-            "greedy_depth_offset_m"]
+        depth = r["learned_depth_m"]
         twin = nominal_twin(policy)
         for name, offsets in (("demo", [0.0] * len(r["best_tried_offsets"])), ("fit", r["best_tried_offsets"])):
             for bed in bed_seeds:
