@@ -179,10 +179,17 @@ def _write_episode(root: Path, repo_id: str, src, task: str, state: np.ndarray, 
     statistics (`dataset_io.writing.ImageStats`: LeRobot 0.4.4's streaming encoder writes an RGB std of ~0)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from .dataset_io.writing import ImageStats, stop_dataset_writers, wait_for_encoder, write_image_stats
+    from .dataset_io.writing import (
+        ImageStats,
+        quiet_libraries,
+        stop_dataset_writers,
+        wait_for_encoder,
+        write_image_stats,
+    )
     from .evaluation.rollout_dataset import DEFAULT_VCODEC
     from .perception.frames import iter_rgb
 
+    quiet_libraries()  # the statistics' bool-to-uint8 notice (the keypoint flag) and `datasets`' Map bar
     height, width = src.meta.features[src.rgb_key]["shape"][:2]
     rgb_key = image_key(src.camera)
     stats = ImageStats()

@@ -43,6 +43,37 @@ CARD_TAGS: Final = ("oneshot-lerobot",)
 
 
 # ------------------------------------------------------------------------------------------------ LeRobot's threads
+def quiet_libraries() -> None:
+    """LeRobot's writers (and `datasets` under them) print per-episode progress bars and notices that would bury the evaluation's own bar."""
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", message="Converting input from bool", category=RuntimeWarning)
+    warnings.filterwarnings("ignore", message="The video decoding and encoding capabilities of torchvision")
+    logging.getLogger().setLevel(logging.WARNING)
+    try:
+        import lerobot.utils.utils as lerobot_utils
+
+        import datasets
+
+        datasets.disable_progress_bars()
+        # LeRobot's SuppressProgressBars turns datasets' bars back on when it exits: keep them off
+        lerobot_utils.enable_progress_bar = _no_op
+    except ImportError:
+        pass
+    try:
+        import av.logging
+
+        av.logging.set_level(av.logging.ERROR)
+    except (ImportError, AttributeError):
+        pass
+
+
+def _no_op() -> None:
+    pass
+
+
 def wait_for_encoder(ds: Any) -> None:
     """Back-pressure on LeRobot's streaming video encoder; call before every `add_frame`.
 

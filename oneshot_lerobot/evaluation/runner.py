@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..constants import CAMERA, CONTROL_RATE, depth_key
+from ..dataset_io.writing import quiet_libraries
 from ..errors import OneShotError
 from ..parallel import RunnerConfig, pack_folder, run_jobs, unpacked
 from .metrics import EpisodeMetrics, EpisodePlan, MetricsTracker
@@ -304,37 +305,6 @@ def _worker_init() -> None:
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
     quiet_libraries()
-
-
-def quiet_libraries() -> None:
-    """LeRobot's writers print per-episode progress bars and notices that would bury the evaluation's own bar."""
-    import logging
-    import warnings
-
-    warnings.filterwarnings("ignore", category=DeprecationWarning)
-    warnings.filterwarnings("ignore", message="Converting input from bool", category=RuntimeWarning)
-    warnings.filterwarnings("ignore", message="The video decoding and encoding capabilities of torchvision")
-    logging.getLogger().setLevel(logging.WARNING)
-    try:
-        import lerobot.utils.utils as lerobot_utils
-
-        import datasets
-
-        datasets.disable_progress_bars()
-        # LeRobot's SuppressProgressBars turns datasets' bars back on when it exits: keep them off
-        lerobot_utils.enable_progress_bar = _no_op
-    except ImportError:
-        pass
-    try:
-        import av.logging
-
-        av.logging.set_level(av.logging.ERROR)
-    except (ImportError, AttributeError):
-        pass
-
-
-def _no_op() -> None:
-    pass
 
 
 def run_episodes(plans: Sequence[EpisodePlan], setup: EvalSetup, *, runner: RunnerConfig | None = None,
