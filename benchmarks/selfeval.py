@@ -127,10 +127,13 @@ def greedy_settled(report: dict) -> int:
     """The trial after which the greedy decisions never changed again (the convergence criterion without its
     effort half: one trial's F/T work varies by about 17% from bed to bed, so a 5-trial running median rarely stays
     within 5% of its final value until the last trials, whatever the learner does)."""
-    from oneshot_lerobot.learning.qlearning import converged_trial
+    if "greedy_settled_trial" in report:
+        return int(report["greedy_settled_trial"])
+    # a report cached before the halves were stored
+    from oneshot_lerobot.learning.qlearning import convergence
 
     history = [t["greedy_after"] for t in report["per_trial"]]
-    return converged_trial(history, [1.0] * len(history))
+    return convergence(history, [1.0] * len(history))[0]
 
 
 def evaluate_cached(folder: Path, out: Path, suite, workers: int, reuse: bool = True) -> dict:
@@ -268,7 +271,10 @@ def main() -> int:
               f"(the criterion below without its effort half)")
         ratio = np.median([r["converged_rft"] for r in rows]) / max(np.median([r["converged_none"] for r in rows]), 1)
         print(f"trials to converge, median: rft {np.median([r['converged_rft'] for r in rows]):.0f}, none "
-              f"{np.median([r['converged_none'] for r in rows]):.0f}: ratio {ratio:.2f}   goal <= {GOAL_BOOTSTRAP_RATIO}")
+              f"{np.median([r['converged_none'] for r in rows]):.0f}: ratio {ratio:.2f}   goal <= {GOAL_BOOTSTRAP_RATIO}"
+              f"   (not converged within {args.trials}, counted as {args.trials}: rft "
+              f"{sum(r['converged_rft'] >= args.trials for r in rows)}/{len(rows)}, none "
+              f"{sum(r['converged_none'] >= args.trials for r in rows)}/{len(rows)})")
     print(f"self-evaluation wall time ({args.trials} trials, {args.workers} workers), median: "
           f"{np.median([r['selfeval_wall_s'] for r in rows]):.0f} s")
     return 0

@@ -49,7 +49,7 @@ from ..learning.qlearning import (
     QSettings,
     ScoopQLearner,
     TrialRecord,
-    converged_trial,
+    convergence,
     replay,
 )
 from ..outputs import atomic_output, refuse_existing
@@ -80,6 +80,20 @@ def unreached_warning(per_trial: list[dict[str, Any]]) -> str | None:
             "quantity in demo_goal.json against what this scoop carries")
 
 
+def convergence_line(report: dict[str, Any]) -> str:
+    """Where the run converged (greedy decisions unchanged and the effort's running median within 5% of its final
+    value), or that it did not: the last trial always meets the effort half, so convergence at the last trial is
+    none. Reports written before both halves were stored give the combined count only."""
+    trials, converged = report["trials"], report["converged_trial"]
+    if "greedy_settled_trial" not in report:
+        return f"converged after {converged} trials"
+    halves = (f"greedy decisions unchanged from trial {report['greedy_settled_trial']}, effort's running median "
+              f"within 5% of its final value from trial {report['effort_settled_trial']}")
+    if converged >= trials:
+        return f"not converged within {trials} trials ({halves}): more --trials would tell"
+    return f"converged after {converged} of {trials} trials ({halves})"
+
+
 class SelfEvalError(OneShotError, ValueError):
     """Bad input to self-evaluation (no scoop skill, no trials, not a self-evaluation dataset): one line."""
 
@@ -103,7 +117,7 @@ class SelfEvalResult:
             f"last {s['window']} trials:  s* reached {s['last_reached']}, scoop F/T work median "
             f"{s['last_ft_work_j']:.3f} J, weighed {s['last_weighed_g']:.1f} g",
             *([warning] if (warning := unreached_warning(r.get("per_trial", []))) else []),
-            f"converged after {r['converged_trial']} trials; wall {r['wall_s']:.0f} s",
+            f"{convergence_line(r)}; wall {r['wall_s']:.0f} s",
             f"policy folder: {self.out} (Q-table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
             f"trial dataset: {self.out / ROLLOUTS_DIR}",
             f"plots: {self.out / pf.SELFEVAL_DIR / PLOTS['learning']}, {self.out / pf.SELFEVAL_DIR / PLOTS['pitch']}",
@@ -195,6 +209,14 @@ def tuned_scoop(spec, offsets, depth_offset_m: float):
     for name, value in scoop_tunables(offsets, depth_offset_m).items():
         spec = spec.with_tunable(name, value)
     return spec
+
+
+def convergence_fields(greedy_history, efforts) -> dict[str, int]:
+    """The convergence criterion's two halves and their combination (`qlearning.convergence`), as reports store
+    them."""
+    greedy_from, effort_from = convergence(greedy_history, efforts)
+    return {"converged_trial": max(greedy_from, effort_from), "greedy_settled_trial": greedy_from,
+            "effort_settled_trial": effort_from}
 
 
 def learned_fields(learner: ScoopQLearner) -> dict[str, Any]:
@@ -373,7 +395,7 @@ def _report(folder, out, trials, bootstrap, seed, settings, learner, base, rft, 
         "bootstrap": bootstrap, "seed": seed, "settings": settings.to_json(), "goal_kg": goal_kg,
         "goal": learner.goal.to_json(), "demo_goal": goal, "rft_path": rft,
         "base_offsets": list(base), **learned_fields(learner),
-        "converged_trial": converged_trial(greedy_history, efforts),
+        **convergence_fields(greedy_history, efforts),
         "suite": suite.to_dict(), "runner": runner.describe(),
         "summary": {"window": window, "first_reached": f"{sum(r['reached'] for r in first)}/{window}",
                     "last_reached": f"{sum(r['reached'] for r in last)}/{window}",

@@ -312,13 +312,14 @@ def replay(settings: QSettings, base: Sequence[float], goal_kg: float, grain_kg:
     return learner
 
 
-def converged_trial(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float], *, window: int = 5,
-                    tolerance: float = 0.05) -> int:
-    """The first trial (1-based count of trials run) after which the greedy actions never change again and the
-    effort's running median (over `window` trials) stays within `tolerance` of its final value."""
+def convergence(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float], *, window: int = 5,
+                tolerance: float = 0.05) -> tuple[int, int]:
+    """The two halves of the convergence criterion, as 1-based trial counts: the first trial after which the greedy
+    actions never change again, and the first after which the effort's running median (over `window` trials)
+    stays within `tolerance` of its final value. (0, 0) for no trials."""
     n = len(greedy_history)
     if n == 0:
-        return 0
+        return 0, 0
     stable_from = n - 1
     while stable_from > 0 and tuple(greedy_history[stable_from - 1]) == tuple(greedy_history[-1]):
         stable_from -= 1
@@ -329,4 +330,13 @@ def converged_trial(greedy_history: Sequence[Sequence[int]], efforts: Sequence[f
     effort_from = len(within) - 1
     while effort_from > 0 and within[effort_from - 1]:
         effort_from -= 1
-    return max(stable_from, effort_from) + 1
+    return stable_from + 1, effort_from + 1
+
+
+def converged_trial(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float], *, window: int = 5,
+                    tolerance: float = 0.05) -> int:
+    """The first trial (1-based count of trials run) after which the greedy actions never change again and the
+    effort's running median (over `window` trials) stays within `tolerance` of its final value. A run's last trial
+    always meets the effort half (its running median is the final value): a count equal to the trials run means the
+    run did not show convergence."""
+    return max(convergence(greedy_history, efforts, window=window, tolerance=tolerance))

@@ -70,6 +70,18 @@ def test_a_run_where_no_trial_reached_s_star_says_so_and_one_that_did_does_not(t
     assert any(line.startswith("warning:") for line in tuned.lines()) is (not reached)
 
 
+def test_the_convergence_line_says_a_run_that_converged_only_at_its_last_trial_did_not(tuned):
+    from oneshot_lerobot.evaluation.selfeval import convergence_line
+
+    halves = {"greedy_settled_trial": 3, "effort_settled_trial": 5}
+    assert convergence_line({"trials": 8, "converged_trial": 5, **halves}).startswith("converged after 5 of 8")
+    line = convergence_line({"trials": 5, "converged_trial": 5, **halves})
+    assert line.startswith("not converged within 5 trials") and "unchanged from trial 3" in line
+    r = tuned.report
+    assert r["converged_trial"] == max(r["greedy_settled_trial"], r["effort_settled_trial"])
+    assert any(convergence_line(r) in line for line in tuned.lines())
+
+
 def test_the_trial_dataset_is_a_lerobot_dataset_with_one_episode_per_trial(tuned):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

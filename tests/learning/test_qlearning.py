@@ -13,6 +13,7 @@ from oneshot_lerobot.learning.qlearning import (
     ScoopQLearner,
     TrialRecord,
     converged_trial,
+    convergence,
     replay,
 )
 
@@ -187,3 +188,4 @@ def test_converged_trial_needs_a_stable_greedy_profile_and_a_settled_effort():
     efforts = [1.0] * 4 + [2.0] * 4
     assert converged_trial([[0]] * 8, efforts, window=1) == 5
     assert converged_trial([], []) == 0
+    assert convergence(greedy, efforts, window=1) == (4, 5)  # the halves: greedy from trial 4, effort from trial 5
