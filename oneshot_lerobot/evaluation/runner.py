@@ -9,7 +9,9 @@ fill the cores).
 
 The policy is driven exactly as `lerobot-eval` drives one: `preprocess_observation(obs)` (pixels -> float images
 channels-first, agent_pos -> observation.state), plus the depth map as `observation.depth.kinect`, the policy's
-preprocessor, `select_action`, its postprocessor, `.numpy()[0]` -> `env.step`. Anything with `reset()` and
+preprocessor, `select_action`, its postprocessor, `.numpy()[0]` -> `env.step`; on the steps a OneShotPolicy says
+it will not look at the camera the frames are left out of the batch (`PolicyAdapter.looks_at_pixels`), which changes
+no action and saves converting them. Anything with `reset()` and
 `select_action(batch)` can be evaluated (`PolicyAdapter`); a policy with a skill runtime also reports the active
 skill per step and, at the end, its per-skill outcomes and F/T mass estimates.
 
@@ -58,6 +60,9 @@ class EvalError(OneShotError, ValueError):
     """Bad input to `oneshot eval` (not a policy folder, a bad mode, an impossible setting): one line."""
 
 
+PIXEL_KEYS = ("pixels", "depth")  # the observation's camera entries (the twin's RGB and depth)
+
+
 class PolicyAdapter:
     """Drives any policy with `reset()` and `select_action(batch)` the way `lerobot-eval` does, plus depth."""
 
@@ -75,6 +80,8 @@ class PolicyAdapter:
         import torch
         from lerobot.envs.utils import preprocess_observation
 
+        if not self.looks_at_pixels():
+            obs = {k: v for k, v in obs.items() if k not in PIXEL_KEYS}
         batch = preprocess_observation(obs)
         if self.pass_depth and "depth" in obs and CAMERA in obs["depth"]:
             batch[depth_key(CAMERA)] = torch.from_numpy(np.ascontiguousarray(obs["depth"][CAMERA]))[None]
@@ -89,6 +96,17 @@ class PolicyAdapter:
             action = action.to("cpu").numpy()
         action = np.asarray(action, dtype=np.float32)
         return action[0] if action.ndim == 2 else action
+
+    def looks_at_pixels(self) -> bool:
+        """Whether the policy will read this step's camera frames. A policy whose runtimes all say they will not
+        (OneShotPolicy's runtimes: `needs_image`, true on the first frames and while visual servoing) gets the
+        observation without them, so the frames it ignores are not turned into float images (LeRobot's
+        `preprocess_observation`: about 11 ms for a 640x480 frame, a tenth of an eval episode) and its action is
+        the same; any other policy gets every frame, as `lerobot-eval` gives it."""
+        runtimes = getattr(self.policy, "runtimes", None)
+        if not isinstance(runtimes, list) or not runtimes:
+            return True
+        return any(getattr(rt, "needs_image", True) for rt in runtimes)
 
     def runtime(self) -> Any | None:
         """The policy's skill runtime, if it has one (`policy.runtime` or the first of `policy.runtimes`)."""
