@@ -1,6 +1,7 @@
 """The camera renders only where someone needs a picture: a trial that records nothing renders exactly the frames
 the policy looks at; filming a trial changes no number; an eval episode's video reuses the observation's fresh
-frames and its rollout data and video are the same pixels as with a separate render per video frame."""
+frames and its rollout data and video are the same pixels as with a separate render per video frame; the eval's
+policy is handed only the frames it looks at, and acts exactly as when handed every frame."""
 
 from __future__ import annotations
 
@@ -106,3 +107,29 @@ def test_the_default_video_shows_the_camera_frames_at_the_camera_rate(tmp_path):
     fresh = per_step[::3]  # the camera renders at reset and every 3rd step
     assert len(fresh) == len(video)
     assert all(np.abs(a.astype(int) - b.astype(int)).mean() < 3.0 for a, b in zip(video, fresh))  # same frames (H.264)
+
+
+@pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
+def test_leaving_out_the_frames_the_policy_ignores_changes_no_action(policy):
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.runner import PolicyAdapter, load_oneshot_policy
+    from oneshot_lerobot.twin.env import make_env
+
+    lean, full = load_oneshot_policy(str(policy)), load_oneshot_policy(str(policy))
+    full.looks_at_pixels = lambda: True  # this one converts every frame, as `lerobot-eval` passes them
+    env = make_env(nominal_twin(policy).replace(n_balls=BALLS), obs_type="pixels_agent_pos", max_episode_steps=60,
+                   camera_every=3)
+    try:
+        obs, _ = env.reset(seed=SEED)
+        lean.reset(), full.reset()
+        looked = []
+        for _ in range(60):
+            looked.append(lean.looks_at_pixels())
+            action = lean.act(obs)
+            assert np.array_equal(action, full.act(obs))
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    assert isinstance(lean, PolicyAdapter) and looked[0] and not all(looked)  # it looks first, then mostly not
