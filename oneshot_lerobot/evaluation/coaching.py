@@ -72,6 +72,39 @@ class CoachInput:
                 "direction": self.direction}
 
 
+def unmet_goal_advice(report: dict[str, Any]) -> str | None:
+    """What to tell the person when no trial's F/T reading met the goal (None when one did): whether every tried arm
+    fell short, went over, or two neighbouring arms stepped over the goal (this input cannot meet it: on the twin a
+    pour on pitch delivers all the scoop carries or nothing), and what to try. The robot's own readings only."""
+    trials = report.get("per_trial") or []
+    if not trials or any(t.get("reached") for t in trials):
+        return None
+    goal_g, tol_g, axis = report["input"]["goal_g"], report["tolerance_g"], report["input"]["axis"]
+    by_arm: dict[int, list[float]] = {}
+    for t in trials:
+        by_arm.setdefault(int(t["arm"]), []).append(1000 * float(t["delivered_kg"]))
+    means = {arm: float(np.mean(g)) for arm, g in by_arm.items()}
+    below = [a for a, g in means.items() if g < goal_g]
+    above = [a for a, g in means.items() if g > goal_g]
+    head = f"warning: no trial delivered {goal_g:g} +-{tol_g:g} g by the F/T"
+    if not above:
+        most = max(means, key=means.get)
+        return (f"{head}; every tried arm fell short (the most: {means[most]:.1f} g, arm {most}): give a coaching "
+                f"input that carries more (e.g. --skill scoop --axis z --direction down), or more --trials")
+    if not below:
+        least = min(means, key=means.get)
+        return (f"{head}; every tried arm delivered more (the least: {means[least]:.1f} g, arm {least}): coach the "
+                f"other direction, or more --trials")
+    lo = min(below, key=lambda a: goal_g - means[a])
+    hi = min(above, key=lambda a: means[a] - goal_g)
+    if abs(lo - hi) == 1:
+        return (f"{head}; neighbouring arms step over it ({means[lo]:.1f} g at arm {lo}, {means[hi]:.1f} g at arm "
+                f"{hi}): this input on {axis} cannot meet the goal, coach another (the scoop on z sets what the pour "
+                f"carries) or set the goal at what an arm delivers")
+    return (f"{head}; it lies between arm {lo} ({means[lo]:.1f} g) and arm {hi} ({means[hi]:.1f} g), and the arms "
+            f"between are untried: more --trials")
+
+
 @dataclass
 class CoachResult:
     out: Path
@@ -86,8 +119,11 @@ class CoachResult:
             f"{r['trials']} {'full' if r['full_trials'] else 'branched'} trials",
             f"answer: {c['axis']} offset {r['arms'][best]:+.3f} {r['unit']} (arm {best}); its trials delivered "
             f"{r['greedy_delivered_g']} g by the F/T",
-            f"converged (3 greedy trials within +-{r['tolerance_g']:g} g of the goal, ground truth) after "
-            f"{r['converged_trial']} trials; wall {r['wall_s']:.0f} s",
+            *([advice] if (advice := unmet_goal_advice(r)) else []),
+            (f"converged (3 greedy trials within +-{r['tolerance_g']:g} g of the goal, ground truth) after "
+             f"{r['converged_trial']} trials" if r["converged_trial"] is not None else
+             f"not converged within {r['trials']} trials (3 greedy trials in a row within +-{r['tolerance_g']:g} g "
+             f"of the goal, ground truth)") + f"; wall {r['wall_s']:.0f} s",
             f"policy folder: {self.out} (table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
             f"trial dataset: {self.out / ROLLOUTS_DIR}",
             f"plots: {self.out / pf.COACH_DIR / PLOTS['rewards']}, {self.out / pf.COACH_DIR / PLOTS['delivered']}",

@@ -199,3 +199,25 @@ def test_a_branched_trial_replays_exactly_from_the_run_s_first_trial(coached, tm
     assert first["prefix_steps"] == 0 and branched["prefix_steps"] > 0
     assert first["exact"] and branched["exact"] and result.report["all_exact"]
     assert branched["masses_g"]["transferred_g"]["difference"] == 0.0
+
+
+def _report(deliveries: dict[int, float], goal_g: float = 25.0, reached: bool = False) -> dict:
+    trials = [{"arm": arm, "delivered_kg": g / 1000, "reached": reached} for arm, g in deliveries.items()]
+    return {"per_trial": trials, "input": {"goal_g": goal_g, "axis": "pitch"}, "tolerance_g": 5.0}
+
+
+def test_an_unmet_goal_says_whether_the_input_fell_short_went_over_or_steps_over_it(coached):
+    from oneshot_lerobot.evaluation.coaching import CoachResult, unmet_goal_advice
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    assert unmet_goal_advice(_report({0: 0.0, 1: 24.0}, reached=True)) is None
+    assert "fell short (the most: 12.0 g, arm 2)" in unmet_goal_advice(_report({0: 0.0, 2: 12.0}))
+    assert "every tried arm delivered more (the least: 60.0 g, arm 0)" in unmet_goal_advice(_report({0: 60.0, 3: 90.0}))
+    steps_over = unmet_goal_advice(_report({0: 0.0, 1: 4.0, 2: 111.0}))  # the twin's pour: nothing, then all
+    assert "neighbouring arms step over it (4.0 g at arm 1, 111.0 g at arm 2)" in steps_over
+    assert "untried: more --trials" in unmet_goal_advice(_report({0: 0.0, 3: 111.0}))
+    report = json.loads((coached / pf.COACH_REPORT_FILE).read_text())
+    lines = CoachResult(coached, report).lines()
+    assert any(line.startswith("warning: no trial delivered") for line in lines) is (
+        not any(t["reached"] for t in report["per_trial"]))
+    assert any(line.startswith(("converged", "not converged within")) for line in lines)
