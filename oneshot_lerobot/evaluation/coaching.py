@@ -87,14 +87,19 @@ def unmet_goal_advice(report: dict[str, Any]) -> str | None:
     below = [a for a, g in means.items() if g < goal_g]
     above = [a for a, g in means.items() if g > goal_g]
     head = f"warning: no trial delivered {goal_g:g} +-{tol_g:g} g by the F/T"
+    least, most = min(means.values()), max(means.values())
+    if len(means) > 1 and most - least <= tol_g:
+        carry = "up to carry less" if least > goal_g else "down to carry more"
+        return (f"{head}; the {len(means)} tried arms made no difference ({least:.1f}-{most:.1f} g): this input does "
+                f"not change the quantity here, coach another (e.g. --skill scoop --axis z --direction {carry})")
     if not above:
-        most = max(means, key=means.get)
-        return (f"{head}; every tried arm fell short (the most: {means[most]:.1f} g, arm {most}): give a coaching "
+        arm = max(means, key=means.get)
+        return (f"{head}; every tried arm fell short (the most: {means[arm]:.1f} g, arm {arm}): give a coaching "
                 f"input that carries more (e.g. --skill scoop --axis z --direction down), or more --trials")
     if not below:
-        least = min(means, key=means.get)
-        return (f"{head}; every tried arm delivered more (the least: {means[least]:.1f} g, arm {least}): coach the "
-                f"other direction, or more --trials")
+        arm = min(means, key=means.get)
+        return (f"{head}; every tried arm delivered more (the least: {means[arm]:.1f} g, arm {arm}): coach the "
+                f"other direction, or an input that carries less (e.g. --skill scoop --axis z --direction up)")
     lo = min(below, key=lambda a: goal_g - means[a])
     hi = min(above, key=lambda a: means[a] - goal_g)
     if abs(lo - hi) == 1:

@@ -216,6 +216,8 @@ def test_an_unmet_goal_says_whether_the_input_fell_short_went_over_or_steps_over
     steps_over = unmet_goal_advice(_report({0: 0.0, 1: 4.0, 2: 111.0}))  # the twin's pour: nothing, then all
     assert "neighbouring arms step over it (4.0 g at arm 1, 111.0 g at arm 2)" in steps_over
     assert "untried: more --trials" in unmet_goal_advice(_report({0: 0.0, 3: 111.0}))
+    same = unmet_goal_advice(_report({0: 57.2, 3: 57.2, 6: 57.2}))  # the whole scoop at every tilt tried
+    assert "the 3 tried arms made no difference (57.2-57.2 g)" in same and "--direction up to carry less" in same
     report = json.loads((coached / pf.COACH_REPORT_FILE).read_text())
     lines = CoachResult(coached, report).lines()
     assert any(line.startswith("warning: no trial delivered") for line in lines) is (
