@@ -73,9 +73,10 @@ class CoachInput:
 
 
 def unmet_goal_advice(report: dict[str, Any]) -> str | None:
-    """What to tell the person when no trial's F/T reading met the goal (None when one did): whether every tried arm
-    fell short, went over, or two neighbouring arms stepped over the goal (this input cannot meet it: on the twin a
-    pour on pitch delivers all the scoop carries or nothing), and what to try. The robot's own readings only."""
+    """What to tell the person when no trial's F/T reading met the goal (None when one did): whether the tried arms
+    made no difference (on the twin every tilt of the pour delivers all the scoop carries), every one fell short or
+    went over, or two neighbouring arms stepped over the goal (this input cannot meet it), and what to try. From the
+    robot's own readings only (the F/T's delivered grams per arm)."""
     trials = report.get("per_trial") or []
     if not trials or any(t.get("reached") for t in trials):
         return None
