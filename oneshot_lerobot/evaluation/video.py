@@ -14,6 +14,7 @@ import numpy as np
 VIDEO_FPS = 30  # the env's control rate: one frame per step
 VIDEO_CODEC = "libx264"
 VIDEO_CRF = "23"  # libx264's default quality
+VIDEO_PRESET = "veryfast"  # an eval video of 177 frames: 0.9 s against 1.7 s at libx264's "medium", 5% smaller here
 
 
 class EpisodeVideo:
@@ -40,7 +41,7 @@ class EpisodeVideo:
             self._stream = self._container.add_stream(VIDEO_CODEC, rate=self.fps)
             self._stream.width, self._stream.height = frame.shape[1], frame.shape[0]
             self._stream.pix_fmt = "yuv420p"
-            self._stream.options = {"crf": VIDEO_CRF}
+            self._stream.options = {"crf": VIDEO_CRF, "preset": VIDEO_PRESET}
         for packet in self._stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
             self._container.mux(packet)
         self.frames += 1
