@@ -111,6 +111,15 @@ def unmet_goal_advice(report: dict[str, Any]) -> str | None:
             f"between are untried: more --trials")
 
 
+def convergence_line(report: dict[str, Any]) -> str:
+    """Where the run converged (3 greedy trials in a row within the tolerance of the goal, ground truth), or that it
+    did not (`bandit.converged_trial` is None)."""
+    criterion = f"3 greedy trials in a row within +-{report['tolerance_g']:g} g of the goal, ground truth"
+    if report["converged_trial"] is None:
+        return f"not converged within {report['trials']} trials ({criterion})"
+    return f"converged ({criterion}) after {report['converged_trial']} trials"
+
+
 @dataclass
 class CoachResult:
     out: Path
@@ -126,10 +135,7 @@ class CoachResult:
             f"answer: {c['axis']} offset {r['arms'][best]:+.3f} {r['unit']} (arm {best}); its trials delivered "
             f"{r['greedy_delivered_g']} g by the F/T",
             *([advice] if (advice := unmet_goal_advice(r)) else []),
-            (f"converged (3 greedy trials within +-{r['tolerance_g']:g} g of the goal, ground truth) after "
-             f"{r['converged_trial']} trials" if r["converged_trial"] is not None else
-             f"not converged within {r['trials']} trials (3 greedy trials in a row within +-{r['tolerance_g']:g} g "
-             f"of the goal, ground truth)") + f"; wall {r['wall_s']:.0f} s",
+            f"{convergence_line(r)}; wall {r['wall_s']:.0f} s",
             f"policy folder: {self.out} (table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
             f"trial dataset: {self.out / ROLLOUTS_DIR}",
             f"plots: {self.out / pf.COACH_DIR / PLOTS['rewards']}, {self.out / pf.COACH_DIR / PLOTS['delivered']}",

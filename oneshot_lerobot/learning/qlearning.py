@@ -332,11 +332,3 @@ def convergence(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float
         effort_from -= 1
     return stable_from + 1, effort_from + 1
 
-
-def converged_trial(greedy_history: Sequence[Sequence[int]], efforts: Sequence[float], *, window: int = 5,
-                    tolerance: float = 0.05) -> int:
-    """The first trial (1-based count of trials run) after which the greedy actions never change again and the
-    effort's running median (over `window` trials) stays within `tolerance` of its final value. A run's last trial
-    always meets the effort half (its running median is the final value): a count equal to the trials run means the
-    run did not show convergence."""
-    return max(convergence(greedy_history, efforts, window=window, tolerance=tolerance))

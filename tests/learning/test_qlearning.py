@@ -12,7 +12,6 @@ from oneshot_lerobot.learning.qlearning import (
     QSettings,
     ScoopQLearner,
     TrialRecord,
-    converged_trial,
     convergence,
     replay,
 )
@@ -182,10 +181,10 @@ def test_replay_rebuilds_the_online_table_exactly_and_refuses_foreign_records():
         replay(online.settings, online.base, GOAL, GRAIN, online.seed, records[1:])
 
 
-def test_converged_trial_needs_a_stable_greedy_profile_and_a_settled_effort():
+def test_convergence_needs_a_stable_greedy_profile_and_a_settled_effort():
     greedy = [[0], [1], [1], [2], [2], [2], [2], [2]]
-    assert converged_trial(greedy, [1.0] * 8) == 4
+    assert max(convergence(greedy, [1.0] * 8)) == 4
     efforts = [1.0] * 4 + [2.0] * 4
-    assert converged_trial([[0]] * 8, efforts, window=1) == 5
-    assert converged_trial([], []) == 0
+    assert max(convergence([[0]] * 8, efforts, window=1)) == 5
+    assert convergence([], []) == (0, 0)
     assert convergence(greedy, efforts, window=1) == (4, 5)  # the halves: greedy from trial 4, effort from trial 5
