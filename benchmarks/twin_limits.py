@@ -13,7 +13,9 @@ Three measurements, each printed beside the goal it bounds:
 2. **Pour** (coaching the unscoop's pitch to a partial pour): the demo policy's unscoop over the target, tilting at
    the default rate and 4x slower; the time between 10% and 90% of the payload leaving the scoop and the most that
    left in one control step (33 ms): a pour that sheds more than the +-5 g band in one step cannot be stopped
-   inside it, whatever the stop signal.
+   inside it, whatever the stop signal. Then the pour over a side wall instead of the open front: the unscoop
+   coached on roll (SIDE_POUR_ROLLS) with the nose SIDE_POUR_NOSE_UP rad up (the front closed), on the same beds:
+   a cup pours in proportion to its tilt; what each roll angle delivered says whether this scoop does.
 3. **Effort** (self-evaluation's ">= 20% less resistance work than the demonstration's orientation where the
    demonstration's quantity is met"): over the stored self-evaluation trials of each demo seed (both bootstraps),
    the least-squares fit of the trial's scoop F/T work on its weighed payload and drag depth, the variance the five
@@ -48,6 +50,8 @@ DEPTH_STEP_M = 0.002  # the settings beside the greedy one: this much shallower 
 BED_SEED_BASE = 910_000  # trial beds no other benchmark draws
 POUR_SLOWDOWN = 4.0  # the slow pour: the unscoop's tilt this many times slower than the default
 CONTROL_STEP_S = 1 / 30.0
+SIDE_POUR_ROLLS = (0.5, 0.8, 1.1, 1.4)  # rad: the side pour's roll angles (about the tool's x axis)
+SIDE_POUR_NOSE_UP = 0.2  # rad nose up during the side pour, so the balls rest against the back wall, not the front
 PARTS = ("fill", "pour", "effort")
 MIN_FIT_R2 = 0.5  # a fit explaining less of the work says nothing about what the orientation saves
 RESULTS_FILE = "twin_limits.json"  # under --cache: each part's last results (a run of some --parts prints all)
@@ -137,8 +141,21 @@ def pour_speed(seed: int, cache: Path, runner) -> list[dict]:
                                  container_shift_m=suite.container_shift_m, stop_skill="unscoop", trace=True,
                                  max_steps=3 * suite.max_episode_steps))
             names.append(name)
+    side = [(roll, bed) for roll in SIDE_POUR_ROLLS for bed in (BED_SEED_BASE, BED_SEED_BASE + 1)]
+    for roll, bed in side:
+        jobs.append(TrialJob(str(tuned), nominal_twin(tuned), seed=bed, n_balls=suite.ball_count_for(bed),
+                             container_shift_m=suite.container_shift_m, stop_skill="unscoop", trace=True,
+                             max_steps=3 * suite.max_episode_steps,
+                             tunables={"unscoop": {"coach_roll": roll, "coach_pitch": -SIDE_POUR_NOSE_UP}}))
+        names.append(f"side pour, roll {roll:g} rad")
+    results = run_trials(jobs, runner)
     rows = []
-    for name, result in zip(names, run_trials(jobs, runner)):
+    for name, result in zip(names, results):
+        if name.startswith("side pour"):
+            held = [1000 * t["mass"]["scoop"] for t in result.trace if t["skill"] == "unscoop"]
+            rows.append({"setting": name, "side": True, "payload_g": float(held[0]) if held else 0.0,
+                         "delivered_g": 1000 * result.masses["target"], "spilled_g": 1000 * result.masses["spilled"]})
+            continue
         held = np.array([1000 * t["mass"]["scoop"] for t in result.trace if t["skill"] == "unscoop"])
         if not len(held) or held[0] <= 0:
             continue
@@ -285,6 +302,10 @@ def main() -> int:
 
     print(f"\n== 2. pour (demo seed {args.seeds[0]}'s self-evaluated policy, unscoop over the target) ==")
     for r in pours:
+        if r.get("side"):
+            print(f"{r['setting']:<17}: of {r['payload_g']:.0f} g, {r['delivered_g']:.0f} g into the target, "
+                  f"{r['spilled_g']:.0f} g spilled")
+            continue
         print(f"{r['setting']:<17}: {r['payload_g']:.0f} g left the scoop within {r['fall_s']:.2f} s (10% -> 90%), "
               f"up to {r['largest_step_g']:.0f} g in one control step (33 ms); a partial pour stopped within "
               f"+-{TOLERANCE_G:g} g needs less than {2 * TOLERANCE_G:g} g per step")
