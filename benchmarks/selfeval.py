@@ -169,7 +169,7 @@ def main() -> int:
     args = parser.parse_args()
 
     from oneshot_lerobot.evaluation.suite import load_suite
-    from oneshot_lerobot.learning.qlearning import Goal, QSettings
+    from oneshot_lerobot.learning.qlearning import Goal
     from oneshot_lerobot.parallel import RunnerConfig
     from oneshot_lerobot.perception.quantity import DEFAULT_MEDIUM
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
@@ -203,9 +203,10 @@ def main() -> int:
             row["converged_none"] = none["converged_trial"]
             row["greedy_settled_none"] = greedy_settled(none)
         depth = se["greedy_depth_offset_m"]
-        probe = effort_probe(policy, {"untuned": ([0.0] * 5, 0.0), "demo": ([0.0] * 5, depth),
+        demo_profile = [0.0] * len(se["greedy_offsets"])  # the demonstration's orientation: no offsets
+        probe = effort_probe(policy, {"untuned": (demo_profile, 0.0), "demo": (demo_profile, depth),
                                       "learned": (se["greedy_offsets"], depth)},
-                             args.effort_trials, Goal.build(goal["mass_kg"], grain, QSettings()), runner,
+                             args.effort_trials, Goal(**se["goal"]), runner,
                              pair=("demo", "learned"))
         row["effort"] = probe
         for name, folder in (("before", policy), ("after", tuned)):

@@ -210,16 +210,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .evaluation import evaluate
 
     policy = Path(args.policy)
+    out = Path(args.out)
+    suite = _eval_suite(args)
+    derived = None
     if args.goal_g is not None:  # a coached policy at any goal in its coached range, by interpolation
         from .evaluation.coaching import goal_policy
+        from .outputs import refuse_existing
 
-        out = Path(args.out)
-        policy = goal_policy(policy, args.goal_g / 1000.0, out.with_name(f"{out.name}-policy-{args.goal_g:g}g"),
-                             overwrite=args.overwrite)
-        print(f"policy at the goal {args.goal_g:g} g (coached parameters interpolated): {policy}")
-    result = evaluate(policy, Path(args.out), suite=_eval_suite(args), mode=args.mode,
-                      workers=args.workers, backend=args.backend, ray_address=args.ray_address, videos=args.videos, overwrite=args.overwrite, repo_id=args.repo_id,
-                      progress=not args.quiet, rollouts=not args.no_rollouts)
+        refuse_existing(out, overwrite=args.overwrite, what="output")  # before the derived policy is written
+        derived = goal_policy(policy, args.goal_g / 1000.0, out.with_name(f"{out.name}-policy-{args.goal_g:g}g"),
+                              overwrite=args.overwrite)
+        print(f"policy at the goal {args.goal_g:g} g (coached parameters interpolated): {derived}")
+    try:
+        result = evaluate(derived or policy, out, suite=suite, mode=args.mode, workers=args.workers,
+                          backend=args.backend, ray_address=args.ray_address, videos=args.videos,
+                          overwrite=args.overwrite, repo_id=args.repo_id, progress=not args.quiet,
+                          rollouts=not args.no_rollouts)
+    except BaseException:
+        if derived is not None:  # the derived policy belongs to this eval: it goes with it (Ctrl-C included)
+            import shutil
+
+            shutil.rmtree(derived, ignore_errors=True)
+        raise
     print("\n".join(result.lines()))
     return 0
 
@@ -270,12 +282,19 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
 
 
 def _ask(prompt: str, parse, allowed: str) -> object:
-    """Ask until the answer parses; a wrong one is asked again with the allowed values."""
+    """Ask until the answer parses; a wrong one is asked again with the allowed values, or with why it cannot be
+    (a goal beyond what the container holds). The end of input ends the dialogue with one line."""
     while True:
-        answer = input(prompt).strip()
+        try:
+            answer = input(prompt).strip()
+        except EOFError:
+            print()
+            raise UserError("--interactive: the input ended before the coach answered; nothing was run") from None
         try:
             return parse(answer)
-        except (ValueError, OneShotError):
+        except OneShotError as exc:
+            print(f"  {exc}; try again")
+        except ValueError:
             print(f"  '{answer}' is not one of {allowed}; try again")
 
 
@@ -287,6 +306,9 @@ def _interactive_input(policy: str) -> tuple[float, str, str]:
     if not sys.stdin.isatty():
         raise UserError("--interactive needs a terminal (stdin is not one): give --goal-g, --axis and --direction, or "
                         "--coach FILE")
+    from .policies.oneshot import policy_folder as pf
+
+    pf.read_skill_sequence(pf.resolve_policy_folder(policy))  # a policy that cannot be coached fails before a question
 
     def goal(text: str) -> float:
         value = float(text) / 1000.0
@@ -311,13 +333,25 @@ def _interactive_input(policy: str) -> tuple[float, str, str]:
     return goal_kg, axis, direction
 
 
+COACH_SCRIPT_TYPES = {"goal_g": (int, float), "skill": str, "axis": str, "direction": str, "trials": int,
+                      "method": str, "seed": int, "full_trials": bool}  # what each key of a coach script holds
+COACH_SCRIPT_WORDS = {(int, float): "a number", str: "a word", int: "a whole number", bool: "true or false"}
+
+
 def _scripted_input(path: str) -> dict:
+    """A coach script's settings (COACH_SCRIPT_KEYS), each checked for its type: a typo is one line, not a
+    traceback, and a quoted "false" is not taken for true."""
     from .yaml_files import load_yaml, reject_unknown_keys, require_mapping
 
     data = require_mapping(load_yaml(path, what="coach script", error=UserError), where=path, what="coach script")
     reject_unknown_keys(data, COACH_SCRIPT_KEYS, where=path)
     if "goal_g" not in data:
         raise UserError(f"{path}: a coach script needs goal_g (grams to transfer)")
+    for key, value in data.items():
+        kind = COACH_SCRIPT_TYPES[key]
+        # YAML's true/false are bools, which Python also counts as ints: only full_trials takes one
+        if isinstance(value, bool) is not (kind is bool) or not isinstance(value, kind):
+            raise UserError(f"{path}: {key}: {value!r} is not {COACH_SCRIPT_WORDS[kind]}")
     return dict(data)
 
 

@@ -22,6 +22,7 @@ A coaching of policy P into P2:
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ from ..learning.bandit import (
     CoachBandit,
     CoachingError,
     CoachTrial,
+    arm_label,
     coach_arms,
     converged_trial,
     direction_sign,
@@ -56,6 +58,10 @@ PLOTS = {"rewards": "rewards.png", "delivered": "delivered.png"}
 COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and self-evaluation (500 000 + ...)
 PACKING_FRACTION = 0.6  # of steel balls poured into a box: what a container holds at most
 STEEL_DENSITY = 7850.0  # kg/m^3
+GOAL_MATCH_KG = 1e-9  # two goals this close are the same goal
+ANSWER_RULE = {  # how the coached arm follows from the table (`CoachBandit.greedy`), stored with it
+    "epsilon": "the tried arm of the highest value (first of a tie); an untried arm's 0 only steers the search",
+    "model": "the tried arm whose mean F/T-delivered quantity came nearest the goal; the fit only steers the search"}
 
 
 @dataclass(frozen=True)
@@ -132,7 +138,7 @@ class CoachResult:
         return [
             f"coaching: goal {c['goal_g']:g} g, {c['skill']} on {c['axis']} {c['direction']}, {r['method']}, "
             f"{r['trials']} {'full' if r['full_trials'] else 'branched'} trials",
-            f"answer: {c['axis']} offset {r['arms'][best]:+.3f} {r['unit']} (arm {best}); its trials delivered "
+            f"answer: {c['axis']} offset {arm_label(r['arms'][best], c['axis'])} (arm {best}); its trials delivered "
             f"{r['greedy_delivered_g']} g by the F/T",
             *([advice] if (advice := unmet_goal_advice(r)) else []),
             f"{convergence_line(r)}; wall {r['wall_s']:.0f} s",
@@ -220,8 +226,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     t0 = time.perf_counter()
     folder = pf.resolve_policy_folder(policy)
     out = Path(out)
-    if out.resolve() == folder.resolve():
-        raise CoachingError(f"--out {out} is the policy folder itself: write the coached policy to a new folder")
+    if folder.resolve().is_relative_to(out.resolve()):
+        raise CoachingError(f"--out {out} is the policy folder or holds it: write the coached policy to a new folder")
     refuse_existing(out, overwrite=overwrite, what="policy folder")
     sequence = pf.read_skill_sequence(folder)
     index = check_input(folder, sequence, request, trials)
@@ -274,7 +280,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                    "greedy_after": greedy_history[-1], "steps": result.steps, "wall_s": round(result.wall_s, 2)}
             rows.append(row)
             traces.append(result.trace or [])
-            bar.set_postfix_str(f"arm {value:+.2f} delivered {1000 * delivered:.1f} g (goal "
+            bar.set_postfix_str(f"arm {arm_label(value, request.axis)} delivered {1000 * delivered:.1f} g (goal "
                                 f"{1000 * request.goal_kg:g} g) reward {reward:+.2f} eps {settings.epsilon(t):.2f}")
             bar.update(1)
             if between_trials is not None:
@@ -304,7 +310,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         "per_trial": rows,
     }
     answers = [a for a in read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
-                                                        and abs(a["goal_kg"] - request.goal_kg) < 1e-9)]
+                                                        and abs(a["goal_kg"] - request.goal_kg) < GOAL_MATCH_KG)]
     answers.append({"goal_kg": request.goal_kg, "skill": request.skill, "skill_index": index, "parameter": parameter,
                     "value": tuned_value, "method": method, "trials": trials})
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
@@ -332,7 +338,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                                    f"{request.axis} {request.direction}, {method}",
                                    f"bandit records in `{COACH_META_FILE}`"])
         report["wall_s"] = round(time.perf_counter() - t0, 1)
-        plot_rewards(staging / pf.COACH_DIR / PLOTS["rewards"], value_history, arms, report["unit"])
+        plot_rewards(staging / pf.COACH_DIR / PLOTS["rewards"], value_history, arms, request.axis)
         plot_delivered(staging / pf.COACH_DIR / PLOTS["delivered"], rows, request.goal_kg, settings.tolerance_kg)
         (staging / pf.COACH_REPORT_FILE).write_text(json.dumps(report, indent=1, default=json_default))
         (staging / pf.COACH_ANSWERS_FILE).write_text(json.dumps({"format": BANDIT_FORMAT, "answers": answers},
@@ -356,7 +362,10 @@ def read_answers(folder: str | Path) -> list[dict]:
 
 def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], float]:
     """The coached parameters ((skill index, parameter) -> value) that make the coached policy in `folder` deliver
-    `goal_kg`: each interpolated between its coached goals."""
+    `goal_kg`: each interpolated between its coached goals. Where inputs were coached on different parameters (the
+    scoop's z at one goal, then the pour's pitch at two), the ones coached at two or more goals are interpolated and
+    one coached at a single goal keeps the value the folder holds; where every one was coached at a single goal,
+    only those goals can be run."""
     from ..learning.bandit import goal_value
 
     answers = read_answers(folder)
@@ -366,7 +375,18 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], floa
     by: dict[tuple[int, str], list[dict]] = {}
     for a in answers:
         by.setdefault((int(a["skill_index"]), a["parameter"]), []).append(a)
-    return {key: goal_value(rows, goal_kg) for key, rows in by.items()}
+    if len(by) == 1:
+        return {key: goal_value(rows, goal_kg) for key, rows in by.items()}
+    ranged = {key: rows for key, rows in by.items() if len({round(float(r["goal_kg"]), 9) for r in rows}) > 1}
+    if ranged:
+        return {key: goal_value(rows, goal_kg) for key, rows in ranged.items()}
+    at_goal = {key: goal_value(rows, goal_kg) for key, rows in by.items()
+               if math.isclose(float(rows[0]["goal_kg"]), goal_kg, abs_tol=GOAL_MATCH_KG)}
+    if not at_goal:
+        goals = ", ".join(f"{1000 * float(rows[0]['goal_kg']):g}" for rows in by.values())
+        raise CoachingError(f"--goal-g {1000 * goal_kg:g}: each coached input was coached at one goal ({goals} g): "
+                            "coach one of them at a second goal to interpolate between")
+    return at_goal
 
 
 def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrite: bool = False) -> Path:
@@ -400,7 +420,7 @@ def _artefact(bandit: CoachBandit, index: int, name: str, parameter: str, spec, 
     hyper = {"format": BANDIT_FORMAT, "method": method, "settings": bandit.settings.to_json(),
              "input": request.to_json(), "goal_kg": request.goal_kg, "counts": bandit.counts.tolist(),
              "epsilon_schedule": [bandit.settings.epsilon(t) for t in range(trials)],
-             "answer": "arms[argmax values] (model: the arm predicted nearest the goal)"}
+             "answer": ANSWER_RULE[method]}
     return pf.QTableArtefact(skill=spec.skill, skill_index=index, parameter=parameter, states=(), actions=actions,
                              table=bandit.values, hyper_parameters=hyper, seed=seed, episodes=trials,
                              rollout_dataset=pf.RolloutSource(None, str(rollouts), tuple(range(trials))), name=name)
@@ -424,14 +444,23 @@ def rebuild_offline(rollouts: str | Path) -> CoachBandit:
     if meta.get("format") != BANDIT_FORMAT:
         raise CoachingError(f"--rollouts {rollouts}: {COACH_META_FILE} has format {meta.get('format')!r}, not "
                             f"{BANDIT_FORMAT!r}")
-    settings = BanditSettings(**meta["settings"])
-    records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"])) for r in meta["trials"]]
-    return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records)
+    try:
+        settings = BanditSettings(**meta["settings"])
+        records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"])) for r in meta["trials"]]
+        return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records)
+    except CoachingError:
+        raise
+    except KeyError as exc:
+        raise CoachingError(f"--rollouts {rollouts}: {COACH_META_FILE} lacks {exc}: the dataset was changed after "
+                            "coaching wrote it") from None
+    except (TypeError, ValueError, IndexError) as exc:
+        raise CoachingError(f"--rollouts {rollouts}: {COACH_META_FILE}: {exc}") from None
 
 
 # ---------------------------------------------------------------------------------------------- plots
-def plot_rewards(path: Path, value_history: list[list[float]], arms, unit: str) -> Path:
-    """The paper's figure: the expected reward of every arm over the trials."""
+def plot_rewards(path: Path, value_history: list[list[float]], arms, axis: str) -> Path:
+    """The paper's figure: the expected reward of every arm (moves along `axis` in mm, turns in rad) over the
+    trials."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -440,7 +469,7 @@ def plot_rewards(path: Path, value_history: list[list[float]], arms, unit: str) 
     values = np.array(value_history)
     fig, ax = plt.subplots(figsize=(7, 4))
     for k, arm in enumerate(arms):
-        ax.plot(np.arange(1, len(values) + 1), values[:, k], label=f"{arm:+.2f} {unit}")
+        ax.plot(np.arange(1, len(values) + 1), values[:, k], label=arm_label(arm, axis))
     ax.set_xlabel("trial")
     ax.set_ylabel("expected reward")
     ax.set_title("expected reward per arm")

@@ -162,9 +162,9 @@ def rft_calibration(folder: Path):
     return default_calibration(), "shipped default (fitted on the twin)"
 
 
-def rft_base(spec, goal: dict, calibration, source: str) -> tuple[tuple[float, ...], dict]:
-    """The least-resistance path's offsets over the scoop's relative trajectory and the measured bed surface, under
-    `calibration` (from `source`, recorded in the result)."""
+def rft_base(spec, goal: dict, calibration, source: str, waypoints: int) -> tuple[tuple[float, ...], dict]:
+    """The least-resistance path's offsets at `waypoints` points (the learner's K) over the scoop's relative
+    trajectory and the measured bed surface, under `calibration` (from `source`, recorded in the result)."""
     from ..rft.path import least_resistance_path, path_from_relative_trajectory
 
     surface = goal.get("bed_surface_m")
@@ -174,7 +174,7 @@ def rft_base(spec, goal: dict, calibration, source: str) -> tuple[tuple[float, .
     model = calibration.model()
     positions, quats = path_from_relative_trajectory(np.asarray(spec.relative_trajectory, float))
     result = least_resistance_path(model, positions, quats, float(surface) + calibration.surface_offset(),
-                                   waypoints=len(spec.tunables.get("orientation_offsets", ())) or 5)
+                                   waypoints=waypoints)
     return result.offsets, {**result.to_json(), "calibration": source}
 
 
@@ -184,11 +184,10 @@ def trial_seed(seed: int, trial: int) -> int:
 
 
 def scoop_tunables(offsets, depth_offset_m: float = 0.0) -> dict[str, Any]:
-    """The scoop's tunables for a profile: its `orientation_offsets`, and its `depth_offset` where not 0."""
-    tunables: dict[str, Any] = {"orientation_offsets": [float(v) for v in offsets]}
-    if depth_offset_m:
-        tunables["depth_offset"] = float(depth_offset_m)
-    return tunables
+    """The scoop's tunables for a profile: its `orientation_offsets` and its `depth_offset`, both always set, so a
+    policy that already carries a tuned profile (self-evaluating a self-evaluated policy) runs and keeps exactly
+    this one: `with_tunable` merges, and a left-out depth would keep the old one under a depth action of 0."""
+    return {"orientation_offsets": [float(v) for v in offsets], "depth_offset": float(depth_offset_m)}
 
 
 def scoop_trial_job(folder: Path, twin, suite: EvalSuite, seed: int, offsets, depth_offset_m: float = 0.0, *,
@@ -250,8 +249,8 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
         raise SelfEvalError(f"--bootstrap {bootstrap!r}: choose one of {', '.join(BOOTSTRAPS)}")
     folder = pf.resolve_policy_folder(policy)
     out = Path(out)
-    if out.resolve() == folder.resolve():
-        raise SelfEvalError(f"--out {out} is the policy folder itself: write the tuned policy to a new folder")
+    if folder.resolve().is_relative_to(out.resolve()):
+        raise SelfEvalError(f"--out {out} is the policy folder or holds it: write the tuned policy to a new folder")
     refuse_existing(out, overwrite=overwrite, what="policy folder")
     sequence = pf.read_skill_sequence(folder)
     index = scoop_index(sequence)
@@ -262,7 +261,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     from ..perception.quantity import DEFAULT_MEDIUM
 
     calibration, calibration_source = rft_calibration(folder)
-    base, rft = (rft_base(spec, goal, calibration, calibration_source) if bootstrap == "rft"
+    base, rft = (rft_base(spec, goal, calibration, calibration_source, settings.waypoints) if bootstrap == "rft"
                  else ((0.0,) * settings.waypoints, None))
     learner = ScoopQLearner(settings, base, goal_kg, DEFAULT_MEDIUM.grain_mass_kg, seed)
     suite = suite or load_suite()
@@ -492,15 +491,24 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
     policy is the one the trials ran (recorded in the dataset) unless `policy` is given."""
     t0 = time.perf_counter()
     out = Path(out)
+    if Path(rollouts).resolve().is_relative_to(out.resolve()):
+        raise SelfEvalError(f"--out {out} holds the trial dataset --rollouts {rollouts}: write the rebuilt policy "
+                            "to a new folder")
     refuse_existing(out, overwrite=overwrite, what="policy folder")
     meta = read_selfeval_meta(rollouts)
-    settings = QSettings.from_json(meta["settings"])
-    records = [TrialRecord.from_json(t) for t in meta["trials"]]
     try:
+        settings = QSettings.from_json(meta["settings"])
+        records = [TrialRecord.from_json(t) for t in meta["trials"]]
         learner = replay(settings, meta["base_offsets"], meta["goal_kg"], meta["grain_kg"], meta["seed"], records)
-    except ValueError as exc:
-        raise SelfEvalError(f"--rollouts {rollouts}: {exc}") from None
+    except KeyError as exc:
+        raise SelfEvalError(f"--rollouts {rollouts}: meta/selfeval.json lacks {exc}: the dataset was changed after "
+                            "self-evaluation wrote it") from None
+    except (TypeError, ValueError) as exc:
+        raise SelfEvalError(f"--rollouts {rollouts}: meta/selfeval.json: {exc}") from None
     folder = pf.resolve_policy_folder(policy or meta["policy"])
+    if folder.resolve().is_relative_to(out.resolve()):
+        raise SelfEvalError(f"--out {out} is the policy folder the trials ran or holds it: write the rebuilt policy "
+                            "to a new folder")
     sequence = pf.read_skill_sequence(folder)
     index = int(meta["skill_index"])
     if not 0 <= index < len(sequence) or sequence.skills[index].skill != SCOOP:

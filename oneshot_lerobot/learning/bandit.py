@@ -57,6 +57,13 @@ def direction_sign(axis: str, direction: str) -> float:
     raise CoachingError(f"direction {direction!r} for {axis}: choose one of {', '.join(words)}, + or -")
 
 
+def arm_label(value: float, axis: str) -> str:
+    """An arm as a person reads it: a move in mm (its arms are half millimetres), a turn in rad."""
+    if axis in COACH_ROTATIONS:
+        return f"{value:+.2f} rad"
+    return f"{1000 * value:+.1f} mm"
+
+
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
     """The arms (offsets, m or rad) along `axis` in `direction`."""
     sign = direction_sign(axis, direction)
@@ -264,16 +271,19 @@ def simulate(bandits: list[CoachBandit], trials: int, outcomes) -> list[tuple[li
 def converged_trial(records: list[CoachTrial], truth_kg: list[float], goal_kg: float, greedy_history: list[int],
                     tolerance_kg: float = 0.005, run: int = 3) -> int | None:
     """The trial count after which the greedy arm delivered within the tolerance of the goal (ground truth) on `run`
-    consecutive trials that played it (None: never)."""
-    streak = 0
+    consecutive trials that played it (None: never). One arm: a streak restarts when the greedy arm changes, even
+    when the new arm also lands in the band (three neighbouring arms hitting once each is not an answer that
+    held three times)."""
+    streak, streak_arm = 0, None
     for t, (record, truth) in enumerate(zip(records, truth_kg)):
         greedy_now = greedy_history[t - 1] if t > 0 else None
         if record.arm == greedy_now and abs(truth - goal_kg) <= tolerance_kg:
-            streak += 1
+            streak = streak + 1 if record.arm == streak_arm else 1
+            streak_arm = record.arm
             if streak >= run:
                 return t + 1
         else:
-            streak = 0
+            streak, streak_arm = 0, None
     return None
 
 

@@ -272,6 +272,9 @@ class ScoopQLearner:
         d = record.depth_action
         if not 0 <= d < len(s.depth_actions):  # checked before any entry of the tables changes
             raise ValueError(f"trial {record.trial}: depth action {d} of {len(s.depth_actions)}")
+        bad = [a for a in record.actions if not 0 <= a < len(s.actions)]
+        if bad:  # a negative index would wrap to the last action; one past the end would fail half-way through
+            raise ValueError(f"trial {record.trial}: pitch action {bad[0]} of {len(s.actions)}")
         r = self.rewards(record)
         lam = s.trace_lambda
         ret = 0.0  # the lambda-return from the waypoint after k (0 after the last: the terminal state)

@@ -123,9 +123,11 @@ def least_resistance_path(model: RFTModel, positions: np.ndarray, quats: np.ndar
         return model.work_along(positions, apply_offsets(quats, x), surface) / work_scale
 
     def fill(x: np.ndarray) -> float:
+        if swept_demo <= 0:  # the demonstration keeps nothing the model sees: nothing to keep, no constraint
+            return 0.0
         return model.retained_volume(positions, apply_offsets(quats, x), surface) / swept_scale - fill_ratio
 
-    constraints = [{"type": "ineq", "fun": fill}]
+    constraints = [{"type": "ineq", "fun": fill}] if swept_demo > 0 else []
     if fix_ends:
         constraints.append({"type": "eq", "fun": lambda x: np.array([x[0], x[-1]])})
     bounds = [(-bound, bound)] * waypoints
@@ -145,7 +147,8 @@ def least_resistance_path(model: RFTModel, positions: np.ndarray, quats: np.ndar
             best = (x, value, res)
     if best is None or best[1] >= 1.0:  # nothing feasible beats the demonstration: keep it
         x = np.zeros(waypoints)
-        message = "the demonstration's pitch is already the least-resistance one the constraints allow"
+        message = ("no start met the constraints: the demonstration's pitch is kept" if best is None else
+                   "the demonstration's pitch is already the least-resistance one the constraints allow")
         iterations = 0 if best is None else int(best[2].nit)
         ok = best is not None
     else:

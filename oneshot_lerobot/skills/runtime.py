@@ -292,8 +292,9 @@ class SkillRuntime:
     def _ft_estimate(self) -> dict:
         """What the wrist F/T says moved. Scooped = the payload when the tool came out of the source (end of
         retract); delivered = the unscoop's two still reads, before the pour and after orienting back (the payload at
-        the end of transport minus at the end of the unscoop where a pour did not weigh); lost = scooped minus the
-        payload before the pour."""
+        the end of transport minus at the end of the unscoop where a pour did not weigh, and the payload at the
+        unscoop's end where it timed out before the read after orienting back: both `delivered_provisional`); lost =
+        scooped minus the payload before the pour."""
         by: dict[str, float] = {}
         for name, mass in self.payload_log:
             by.setdefault(name, mass)
@@ -303,6 +304,9 @@ class SkillRuntime:
         carried = pour.before_mass if pour is not None else by.get("transport")
         left = pour.after_mass if pour is not None else by.get("unscoop")
         provisional = False
+        if left is None and pour is not None and pour.outcome is not None and "unscoop" in by:
+            # the pour ended without its still read after orienting back (it timed out): the payload at its end
+            left, provisional = by["unscoop"], True
         running = self.skills[self.index] if 0 <= self.index < len(self.skills) else None
         if left is None and carried is not None and getattr(running, "still_mass", None) is not None:
             # the episode ended mid-pour: what the scoop held when last still

@@ -8,6 +8,7 @@ import pytest
 
 from oneshot_lerobot.learning.bandit import (
     ROTATION_ARMS,
+    TRANSLATION_ARMS,
     BanditSettings,
     CoachBandit,
     CoachingError,
@@ -30,7 +31,8 @@ def _pour(arm_value: float) -> float:
 def test_arms_follow_the_axis_and_the_direction():
     assert coach_arms("pitch", "down") == ROTATION_ARMS  # nose down is positive pitch
     assert coach_arms("pitch", "up") == tuple(-a for a in ROTATION_ARMS)
-    assert all(a < 0 for a in coach_arms("z", "down")) and max(coach_arms("z", "up")) <= 0.04
+    assert all(a < 0 for a in coach_arms("z", "down")) and all(a > 0 for a in coach_arms("z", "up"))
+    assert coach_arms("z", "up") == TRANSLATION_ARMS and max(TRANSLATION_ARMS) <= 0.012
     with pytest.raises(CoachingError, match="direction 'sideways' for pitch: choose one of down, up"):
         coach_arms("pitch", "sideways")
     with pytest.raises(CoachingError, match="axis 'w'"):
@@ -77,6 +79,16 @@ def test_convergence_counts_three_greedy_trials_inside_the_band():
     greedy = [2, 5, 5, 5, 5]
     assert converged_trial(records, truth, GOAL, greedy) == 5  # trials 2..4 played the greedy arm (5) inside the band
     assert converged_trial(records, [0.0] * 5, GOAL, greedy) is None
+
+
+def test_convergence_needs_one_arm_three_times_not_three_neighbours_once_each():
+    """Greedy arms 2 -> 3 -> 4, each landing in the band once: no arm held the goal three times in a row."""
+    records = [CoachTrial(0, 1, 0.0), CoachTrial(1, 2, 0.0), CoachTrial(2, 3, 0.0), CoachTrial(3, 4, 0.0),
+               CoachTrial(4, 4, 0.0), CoachTrial(5, 4, 0.0)]
+    truth = [0.0, GOAL, GOAL, GOAL, GOAL, GOAL]
+    greedy = [2, 3, 4, 4, 4, 4]  # the greedy arm after each trial: trial t played greedy[t - 1]
+    assert converged_trial(records, truth, GOAL, greedy) == 6  # arm 4 at trials 3, 4 and 5
+    assert converged_trial(records[:5], truth[:5], GOAL, greedy[:5]) is None
 
 
 def test_goals_between_coached_ones_are_interpolated():
