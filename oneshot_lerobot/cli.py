@@ -392,16 +392,76 @@ def cmd_coach(args: argparse.Namespace) -> int:
     from .resources import find
 
     suite = load_suite(find(args.suite, SUITES))
-
-    def say(bandit, row) -> None:
-        if args.interactive:
-            print(f"robot: trial {row['trial'] + 1}: I delivered {1000 * row['delivered_kg']:.1f} g; the goal is "
-                  f"{goal_g:g} g")
-
-    result = coach(args.policy, Path(args.out), request, trials=int(settings["trials"]), method=str(settings["method"]),
-                   seed=int(settings["seed"]), full_trials=bool(settings["full_trials"]), runner=runner, suite=suite,
-                   overwrite=args.overwrite, progress=not args.quiet, between_trials=say)
+    run = dict(trials=int(settings["trials"]), method=str(settings["method"]), seed=int(settings["seed"]),
+               full_trials=bool(settings["full_trials"]), runner=runner, suite=suite, progress=not args.quiet)
+    if args.interactive:
+        return _coach_interactively(args.policy, Path(args.out), request, run, overwrite=args.overwrite)
+    result = coach(args.policy, Path(args.out), request, overwrite=args.overwrite, **run)
     print("\n".join(result.lines()))
+    return 0
+
+
+def _next_input(request, trials_left: int):
+    """After a trial of the dialogue: go on (Enter), or the coach's new axis and direction ("z up"), asked again
+    until it is one; None to go on."""
+    from .evaluation.coaching import CoachInput
+    from .learning.bandit import AXIS_DIRECTIONS, direction_sign
+
+    def parse(text: str):
+        if not text:
+            return None
+        words = text.split()
+        if len(words) != 2 or words[0] not in AXIS_DIRECTIONS:
+            raise ValueError(text)
+        direction_sign(words[0], words[1])
+        return CoachInput(request.goal_kg, request.skill, words[0], words[1])
+
+    axes = "; ".join(f"{axis} {'/'.join(words)}" for axis, words in AXIS_DIRECTIONS.items())
+    return _ask(f"robot: {trials_left} trial(s) left. Enter to go on with {request.axis} {request.direction}, or a new "
+                f"input (axis direction, e.g. 'z up'): ", parse, f"an axis and a direction ({axes})")
+
+
+def _coach_interactively(policy: str, out: Path, request, run: dict, *, overwrite: bool) -> int:
+    """The dialogue's trials: after each the robot says what it delivered and the goal, and the coach may change the
+    input. A change ends the run of the old input with its answer and starts one of the new input from that policy
+    for the trials left. Each run writes a hidden folder beside --out; the last becomes --out, keeping the earlier
+    ones' trials (`coaching.EARLIER_DIR`). Nothing is left at --out or beside it when the dialogue is cut short."""
+    import os
+    import shutil
+
+    from .evaluation.coaching import coach
+    from .outputs import refuse_existing
+
+    refuse_existing(out, overwrite=overwrite, what="policy folder")
+
+    def between(bandit, row, trials_left: int):
+        print(f"robot: trial {row['trial'] + 1}: I delivered {1000 * row['delivered_kg']:.1f} g; the goal is "
+              f"{1000 * request.goal_kg:g} g")
+        return _next_input(current, trials_left) if trials_left > 0 else None
+
+    runs: list[Path] = []
+    source, left, current = policy, run["trials"], request
+    try:
+        while True:
+            folder = out.with_name(f".{out.name}.input-{len(runs) + 1}")
+            result = coach(source, folder, current, **{**run, "trials": left}, overwrite=True,
+                           between_trials=between, earlier=tuple(runs), publish_as=out)
+            runs.append(folder)
+            left -= result.report["trials"]
+            if result.next_input is None:
+                break
+            print(f"input {len(runs)} ({current.skill} on {current.axis} {current.direction}): "
+                  f"{result.lines()[1]}; now {result.next_input.axis} {result.next_input.direction}")
+            source, current = folder, result.next_input
+        if out.exists():
+            shutil.rmtree(out)  # --overwrite was given (refused above otherwise)
+        os.replace(runs.pop(), out)
+    finally:
+        for folder in runs:
+            shutil.rmtree(folder, ignore_errors=True)
+    from .evaluation.coaching import CoachResult
+
+    print("\n".join(CoachResult(out, result.report).lines()))
     return 0
 
 

@@ -16,6 +16,11 @@ A coaching of policy P into P2:
    band), `coach_report.json`, and `coach_answers.json` (this goal's answer added to any the input policy had:
    `oneshot eval --goal-g` interpolates between them).
 
+A coach may change the input between trials (the paper's dialogue): the run of the old input ends there with
+its answer set, and a new run starts from that policy with the new input for the trials left (`oneshot coach
+--interactive` chains them). The last run's folder is the coached policy; each earlier input's trial dataset, plots
+and report are kept in it under `coach/earlier/<k>_<skill>_<axis>_<direction>/`, its table beside the last's.
+
 `rebuild_offline(rollouts)` gets the same values from the stored records alone.
 """
 
@@ -54,6 +59,7 @@ from .suite import EvalSuite, load_suite
 
 DEFAULT_COACH_TRIALS = 12
 ROLLOUTS_DIR = f"{pf.COACH_DIR}/rollouts"
+EARLIER_DIR = f"{pf.COACH_DIR}/earlier"  # the trials of the inputs a coach changed away from, one folder each
 PLOTS = {"rewards": "rewards.png", "delivered": "delivered.png"}
 COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and self-evaluation (500 000 + ...)
 PACKING_FRACTION = 0.6  # of steel balls poured into a box: what a container holds at most
@@ -130,6 +136,7 @@ def convergence_line(report: dict[str, Any]) -> str:
 class CoachResult:
     out: Path
     report: dict[str, Any]
+    next_input: CoachInput | None = None  # the input the coach changed to after the last trial (the run ended there)
 
     def lines(self) -> list[str]:
         r = self.report
@@ -216,9 +223,13 @@ def delivered_kg(result) -> float:
 def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: int = DEFAULT_COACH_TRIALS,
           method: str = "epsilon", seed: int = 0, full_trials: bool = False, suite: EvalSuite | None = None,
           runner: RunnerConfig | None = None, settings: BanditSettings | None = None, overwrite: bool = False,
-          progress: bool = True, between_trials=None) -> CoachResult:
-    """Coach `policy` into `out` (see the module doc). `between_trials(bandit, row)` is called after each trial and
-    may return a new CoachInput (same goal) to change the axis or direction, as a person at the robot may."""
+          progress: bool = True, between_trials=None, earlier: tuple[Path, ...] = (),
+          publish_as: Path | None = None) -> CoachResult:
+    """Coach `policy` into `out` (see the module doc). `between_trials(bandit, row, trials_left)` is called after
+    each trial; it may return a CoachInput of the same goal and skill with another axis or direction (a person at the
+    robot changing the input): the run ends after that trial with its answer, and the result's `next_input` says
+    what to run next. `earlier`: the folders of this coaching's earlier inputs (kept under EARLIER_DIR);
+    `publish_as`: where `out` will be moved once the coaching is over (the tables' dataset paths), default `out`."""
     from ..skills.spec import coach_parameter
     from .evaluator import nominal_twin
     from .trials import run_trials
@@ -229,6 +240,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     if folder.resolve().is_relative_to(out.resolve()):
         raise CoachingError(f"--out {out} is the policy folder or holds it: write the coached policy to a new folder")
     refuse_existing(out, overwrite=overwrite, what="policy folder")
+    publish_as = Path(publish_as or out)
     sequence = pf.read_skill_sequence(folder)
     index = check_input(folder, sequence, request, trials)
     settings = settings or BanditSettings()
@@ -251,7 +263,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     greedy_history: list[int] = []
     value_history: list[list[float]] = []
     truths: list[float] = []
-    branch = capture_trial = None
+    branch = capture_trial = next_input = None
+    planned = trials
     bar = tqdm(total=trials, desc="coach", unit="trial", disable=not progress, dynamic_ncols=True)
     try:
         for t in range(trials):
@@ -284,10 +297,14 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                                 f"{1000 * request.goal_kg:g} g) reward {reward:+.2f} eps {settings.epsilon(t):.2f}")
             bar.update(1)
             if between_trials is not None:
-                changed = between_trials(bandit, row)
+                changed = between_trials(bandit, row, planned - t - 1)
                 if changed is not None and (changed.axis, changed.direction) != (request.axis, request.direction):
-                    raise CoachingError("changing the coaching input between trials starts a new bandit: run "
-                                        "`oneshot coach` again with the new input")
+                    if (changed.goal_kg, changed.skill) != (request.goal_kg, request.skill):
+                        raise CoachingError("a change of input between trials keeps the goal and the skill: run "
+                                            "`oneshot coach` again for another")
+                    direction_sign(changed.axis, changed.direction)
+                    next_input, trials = changed, t + 1  # this input's run ends here, with its answer
+                    break
     finally:
         bar.close()
 
@@ -296,8 +313,10 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     spec = sequence.skills[index].with_tunable(parameter, tuned_value)
     tuned = sequence.replace_skill(index, spec)
     name = f"coach_{request.skill}_{request.axis}"
+    # the policy the person coached: for a later input of the same coaching, the one its first input started from
+    origin = json.loads((Path(earlier[0]) / pf.COACH_REPORT_FILE).read_text())["policy"] if earlier else str(folder)
     report = {
-        "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder), "out": str(out),
+        "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin, "out": str(publish_as),
         "input": request.to_json(), "method": method, "trials": trials, "full_trials": full_trials, "seed": seed,
         "skill_index": index, "parameter": parameter, "unit": spec.tunable(parameter).unit, "arms": list(arms),
         "settings": settings.to_json(), "tolerance_g": 1000 * settings.tolerance_kg,
@@ -307,8 +326,14 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                                            settings.tolerance_kg),
         "values": bandit.values.tolist(), "counts": bandit.counts.tolist(), "value_history": value_history,
         "greedy_history": greedy_history, "suite": suite.to_dict(), "runner": runner.describe(), "qtable": name,
-        "per_trial": rows,
+        "per_trial": rows, "trials_planned": planned,
+        "changed_to": None if next_input is None else next_input.to_json(),
+        "earlier": [json.loads((Path(e) / pf.COACH_REPORT_FILE).read_text())["input"] for e in earlier],
     }
+    # where this run's trials will be read from once the coaching is over: an input the coach changed away from
+    # goes under EARLIER_DIR of the folder the last input's run becomes
+    rollouts_home = (publish_as / earlier_dir(len(earlier) + 1, request) / "rollouts" if next_input is not None
+                     else publish_as / ROLLOUTS_DIR)
     answers = [a for a in read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
                                                         and abs(a["goal_kg"] - request.goal_kg) < GOAL_MATCH_KG)]
     answers.append({"goal_kg": request.goal_kg, "skill": request.skill, "skill_index": index, "parameter": parameter,
@@ -317,10 +342,16 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         shutil.rmtree(staging / pf.COACH_DIR, ignore_errors=True)
+        for k, folder_k in enumerate(earlier, 1):  # the earlier inputs' trials, plots and reports
+            previous = json.loads((Path(folder_k) / pf.COACH_REPORT_FILE).read_text())
+            kept = staging / earlier_dir(k, CoachInput(request.goal_kg, **{key: previous["input"][key] for key in
+                                                                           ("skill", "axis", "direction")}))
+            shutil.copytree(Path(folder_k) / pf.COACH_DIR, kept, ignore=shutil.ignore_patterns("earlier"))
+            shutil.copy2(Path(folder_k) / pf.COACH_REPORT_FILE, kept / pf.COACH_REPORT_FILE)
         pf.write_skill_sequence(staging, tuned)
         _artefact(bandit, index, name, parameter, spec, request, method, seed, trials,
-                  (out / ROLLOUTS_DIR).resolve()).save(staging, overwrite=True)
-        meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": str(folder),
+                  rollouts_home.resolve()).save(staging, overwrite=True)
+        meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin,
                 "input": request.to_json(), "goal_kg": request.goal_kg, "method": method, "seed": seed,
                 "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
                 "trials": rows,
@@ -334,7 +365,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                             f"{request.direction})",
                        description="Coaching trials of a one-shot policy on the MuJoCo twin (`oneshot coach`)",
                        tags=("coaching", "mujoco-twin"),
-                       provenance=[f"policy: `{folder}`, goal {1000 * request.goal_kg:g} g, {request.skill} on "
+                       provenance=[f"policy: `{origin}`, goal {1000 * request.goal_kg:g} g, {request.skill} on "
                                    f"{request.axis} {request.direction}, {method}",
                                    f"bandit records in `{COACH_META_FILE}`"])
         report["wall_s"] = round(time.perf_counter() - t0, 1)
@@ -346,7 +377,13 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         from ..learn import _write_lerobot_files
 
         _write_lerobot_files(staging)
-    return CoachResult(out, report)
+    return CoachResult(out, report, next_input)
+
+
+def earlier_dir(k: int, request: CoachInput) -> str:
+    """Where the k-th input of a coaching (one the coach changed away from) keeps its trials, in the coached
+    policy folder."""
+    return f"{EARLIER_DIR}/{k}_{request.skill}_{request.axis}_{request.direction}"
 
 
 def read_answers(folder: str | Path) -> list[dict]:

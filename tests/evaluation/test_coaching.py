@@ -15,9 +15,6 @@ import numpy as np
 import pytest
 
 from tests.conftest import REPO_ROOT
-from tests.evaluation.test_eval import HAVE_POLICY
-
-pytestmark = pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 TRIALS = 3
@@ -223,3 +220,120 @@ def test_an_unmet_goal_says_whether_the_input_fell_short_went_over_or_steps_over
     assert any(line.startswith("warning: no trial delivered") for line in lines) is (
         not any(t["reached"] for t in report["per_trial"]))
     assert any(line.startswith(("converged", "not converged within")) for line in lines)
+
+
+def test_a_coach_script_with_a_value_of_the_wrong_kind_is_one_line(policy, tmp_path, capsys):
+    from oneshot_lerobot.cli import main
+
+    for text, said in (("goal_g: ten\n", "goal_g: 'ten' is not a number"),
+                       ("goal_g: 8\ntrials: abc\n", "trials: 'abc' is not a whole number"),
+                       ("goal_g: 8\ntrials: true\n", "trials: True is not a whole number"),
+                       ('goal_g: 8\nfull_trials: "false"\n', "full_trials: 'false' is not true or false")):
+        script = tmp_path / "coach.yaml"
+        script.write_text(text)
+        assert main(["coach", "--policy", str(policy), "--out", str(tmp_path / "p2"), "--coach", str(script)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and said in err[0], err
+        assert not (tmp_path / "p2").exists()
+
+
+def test_the_dialogue_refuses_a_wrong_policy_before_asking_and_ends_on_end_of_input(policy, tmp_path):
+    import pexpect
+
+    def spawn(folder) -> pexpect.spawn:
+        return pexpect.spawn(sys.executable, ["-m", "oneshot_lerobot.cli", "coach", "--policy", str(folder), "--out",
+                                              str(tmp_path / "p2"), "--interactive"], cwd=str(REPO_ROOT),
+                             env={**os.environ, "MUJOCO_GL": "egl"}, encoding="utf-8", timeout=120)
+
+    child = spawn(tmp_path / "no_such_policy")
+    assert child.expect(["no such policy folder", "how many grams"]) == 0
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 2
+    child = spawn(policy)
+    child.expect("how many grams")
+    child.sendline("100000")  # more than the target container holds: asked again, with why
+    child.expect("holds at most about")
+    child.expect("how many grams")
+    child.sendeof()
+    child.expect("the input ended before the coach answered")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 2 and not (tmp_path / "p2").exists()
+
+
+def test_eval_at_a_goal_leaves_no_derived_policy_when_it_cannot_run(coached, tmp_path):
+    taken = tmp_path / "eval"
+    taken.mkdir()
+    for extra in (["--episodes", "0"], []):
+        out = tmp_path / ("eval0" if extra else "eval")
+        proc = _run("eval", "--policy", str(coached), "--out", str(out), "--goal-g", "8", *extra)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert not out.with_name(f"{out.name}-policy-8g").exists()
+
+
+def test_inputs_coached_on_different_parameters_interpolate_the_one_coached_at_two_goals(tmp_path):
+    from oneshot_lerobot.evaluation.coaching import CoachingError, apply_goal
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    def answers(*rows) -> Path:
+        folder = tmp_path / f"p{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        entries = [{"goal_kg": g, "skill": skill, "skill_index": i, "parameter": par, "value": v, "method": "model",
+                    "trials": 6} for g, skill, i, par, v in rows]
+        (folder / pf.COACH_ANSWERS_FILE).write_text(json.dumps({"answers": entries}))
+        return folder
+
+    pitch_twice = answers((0.020, "unscoop", 4, "coach_pitch", 0.4), (0.030, "unscoop", 4, "coach_pitch", 0.6),
+                          (0.030, "scoop", 1, "coach_z", 0.003))
+    assert apply_goal(pitch_twice, 0.025) == {(4, "coach_pitch"): pytest.approx(0.5)}  # the scoop's z stays as set
+    each_once = answers((0.020, "unscoop", 4, "coach_pitch", 0.4), (0.030, "scoop", 1, "coach_z", 0.003))
+    assert apply_goal(each_once, 0.030) == {(1, "coach_z"): pytest.approx(0.003)}
+    with pytest.raises(CoachingError, match="each coached input was coached at one goal"):
+        apply_goal(each_once, 0.025)
+
+
+def test_the_coach_changes_the_input_between_trials_in_the_dialogue(policy, suite, tmp_path):
+    """Pitch down for one trial, then the coach says "z up" (a wrong answer first): the pitch run ends with its
+    answer and a z run goes on from it for the trial left; --out is the z run's folder, holding both tables, both
+    answers and the pitch run's trials under coach/earlier/; nothing is left beside it."""
+    import pexpect
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from oneshot_lerobot.evaluation.coaching import EARLIER_DIR, ROLLOUTS_DIR, read_answers
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    out = tmp_path / "p2"
+    child = pexpect.spawn(sys.executable, ["-m", "oneshot_lerobot.cli", "coach", "--policy", str(policy), "--out",
+                                           str(out), "--interactive", "--trials", "2", "--suite", str(suite),
+                                           "--quiet"],
+                          cwd=str(REPO_ROOT), env={**os.environ, "MUJOCO_GL": "egl"}, encoding="utf-8", timeout=900)
+    for prompt, answer in (("how many grams", "8"), ("which degree of motion", "pitch"), ("which direction", "down")):
+        child.expect(prompt)
+        child.sendline(answer)
+    child.expect(r"trial 1: I delivered [\d.]+ g; the goal is 8 g")
+    child.expect("1 trial\\(s\\) left")
+    child.sendline("z sideways")
+    child.expect("direction 'sideways' for z")
+    child.sendline("z up")
+    child.expect("now z up")
+    child.expect(r"trial 1: I delivered [\d.]+ g; the goal is 8 g")
+    child.expect("answer: z offset")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    report = json.loads((out / pf.COACH_REPORT_FILE).read_text())
+    assert report["input"]["axis"] == "z" and report["trials"] == 1 and report["policy"] == str(policy)
+    assert report["earlier"] == [{"goal_g": 8.0, "skill": "unscoop", "axis": "pitch", "direction": "down"}]
+    tables = {t.name: t for t in pf.load_qtables(out)}
+    assert set(tables) == {"coach_unscoop_pitch", "coach_unscoop_z"}
+    assert tables["coach_unscoop_pitch"].rollout_dataset.root == str((out / EARLIER_DIR / "1_unscoop_pitch_down" /
+                                                                      "rollouts").resolve())
+    assert tables["coach_unscoop_z"].rollout_dataset.root == str((out / ROLLOUTS_DIR).resolve())
+    assert {a["parameter"] for a in read_answers(out)} == {"coach_pitch", "coach_z"}
+    earlier = out / EARLIER_DIR / "1_unscoop_pitch_down"
+    first = json.loads((earlier / pf.COACH_REPORT_FILE).read_text())
+    assert first["trials"] == 1 and first["changed_to"]["axis"] == "z"
+    assert LeRobotDataset("local/oneshot_coach", root=earlier / "rollouts").meta.total_episodes == 1
+    assert LeRobotDataset("local/oneshot_coach", root=out / ROLLOUTS_DIR).meta.total_episodes == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p2"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -25,7 +24,6 @@ from tests.evaluation import (
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 SCRIPTED_STEPS = 20
 SCRIPTED_EPISODES = 2
-HAVE_POLICY = importlib.util.find_spec("oneshot_lerobot.policies.oneshot.modeling_oneshot") is not None
 
 
 def _run(*args, timeout=600):
@@ -253,7 +251,6 @@ def learned(tmp_path_factory) -> Path:
     return learned_policy_folder(tmp_path_factory)
 
 
-@pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy (policies/oneshot/modeling_oneshot.py) is not there yet")
 def test_cli_eval_of_the_learned_policy(learned, tmp_path):
     """`oneshot eval` end to end on one tiny episode of the policy learned from a twin demo (the smoke suite)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

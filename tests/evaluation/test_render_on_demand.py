@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from tests.evaluation import SMALL_HEIGHT, SMALL_WIDTH, fake_policy_folder, hold_factory
-from tests.evaluation.test_eval import HAVE_POLICY
 
 SEED, BALLS = 8, 40
 
@@ -23,7 +22,6 @@ def policy(tmp_path_factory) -> Path:
     return learned_policy_folder(tmp_path_factory)
 
 
-@pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
 def test_a_trial_that_records_nothing_renders_only_the_policys_camera_steps(policy):
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
     from oneshot_lerobot.evaluation.trials import TrialJob, run_trial
@@ -109,7 +107,6 @@ def test_the_default_video_shows_the_camera_frames_at_the_camera_rate(tmp_path):
     assert all(np.abs(a.astype(int) - b.astype(int)).mean() < 3.0 for a, b in zip(video, fresh))  # same frames (H.264)
 
 
-@pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
 def test_leaving_out_the_frames_the_policy_ignores_changes_no_action(policy):
     from oneshot_lerobot.evaluation.evaluator import nominal_twin
     from oneshot_lerobot.evaluation.runner import PolicyAdapter, load_oneshot_policy

@@ -10,9 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.evaluation.test_eval import HAVE_POLICY
-
-pytestmark = pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
 TRIALS = 2
 
 
@@ -41,14 +38,16 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     scoop = next(s for s in seq.skills if s.skill == "scoop")
     assert tuple(scoop.tunables["orientation_offsets"]) == pytest.approx(tuple(tuned.report["greedy_offsets"]))
     assert scoop.tunables.get("depth_offset", 0.0) == pytest.approx(tuned.report["greedy_depth_offset_m"])
-    assert OneShotPolicy.from_pretrained(str(tuned.out)) is not None
+    loaded = OneShotPolicy.from_pretrained(str(tuned.out))
+    loaded_scoop = next(s for s in loaded.skill_sequence["skills"] if s["skill"] == "scoop")
+    assert loaded_scoop["tunables"]["orientation_offsets"] == pytest.approx(tuned.report["greedy_offsets"])
     tables = pf.load_qtables(tuned.out)
     assert [t.name for t in tables] == ["scoop_container", "scoop_container_depth"]
     assert tables[0].table.shape == (5, 5) and tables[1].table.shape == (1, 5)
     assert [t.parameter for t in tables] == ["orientation_offsets", "depth_offset"]
     assert all(t.episodes == TRIALS and np.any(t.table != 0) for t in tables)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
-    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] >= 0
+    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] == report["goal"]["perceived_kg"] > 0
     goal = report["goal"]
     assert goal["filled_at_kg"] < goal["s_star_kg"] and goal["s_star_kg"] >= goal["perceived_kg"]
     assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
@@ -198,3 +197,42 @@ def test_a_trial_replays_exactly_with_its_weighing_hold(tuned, tmp_path):
     assert all(ep["masses_g"]["scoop_g"]["difference"] == 0.0 for ep in result.report["episodes"])
     vocab = json.loads((rollouts / "meta" / "selfeval.json").read_text())["skill_vocabulary"]
     assert vocab[int(load_recorded(rollouts, 0).skills[-1])] == "weigh"
+
+
+def test_a_profile_sets_the_depth_too_so_an_inherited_depth_does_not_survive_depth_zero(policy):
+    """Self-evaluating a policy that already carries a depth (a self-evaluated one): the trials' depth action 0
+    runs at the demonstrated depth, as the report says, and the new policy keeps the learned depth, not the old."""
+    from oneshot_lerobot.evaluation.selfeval import scoop_index, scoop_tunables, tuned_scoop
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    sequence = pf.read_skill_sequence(policy)
+    inherited = sequence.skills[scoop_index(sequence)].with_tunable("depth_offset", -0.006)
+    assert tuned_scoop(inherited, (0.1,) * 5, 0.0).tunables["depth_offset"] == 0.0
+    assert tuned_scoop(inherited, (0.1,) * 5, -0.002).tunables["depth_offset"] == -0.002
+    assert scoop_tunables((0.1,) * 5) == {"orientation_offsets": [0.1] * 5, "depth_offset": 0.0}
+
+
+def test_an_offline_rebuild_of_a_changed_dataset_or_into_its_own_folder_is_one_line(tuned, tmp_path, capsys):
+    import shutil
+
+    from oneshot_lerobot.cli import main
+    from oneshot_lerobot.evaluation.selfeval import ROLLOUTS_DIR
+
+    def fails(rollouts: Path, out: Path, *extra: str) -> str:
+        assert main(["self-eval", "--offline", "--rollouts", str(rollouts), "--out", str(out), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("oneshot self-eval: error:"), err
+        return err[0]
+
+    changed = tmp_path / "rollouts"
+    shutil.copytree(tuned.out / ROLLOUTS_DIR, changed)
+    meta_file = changed / "meta" / "selfeval.json"
+    meta = json.loads(meta_file.read_text())
+    meta_file.write_text(json.dumps({k: v for k, v in meta.items() if k != "settings"}))
+    assert "lacks 'settings'" in fails(changed, tmp_path / "P3")
+    meta_file.write_text(json.dumps({**meta, "settings": {**meta["settings"], "c1": 5.0}}))
+    assert "c2 > c1 > 0" in fails(changed, tmp_path / "P3")
+    assert not (tmp_path / "P3").exists()
+    before = sorted(p.relative_to(tuned.out) for p in tuned.out.rglob("*"))
+    assert "holds the trial dataset" in fails(tuned.out / ROLLOUTS_DIR, tuned.out, "--overwrite")
+    assert sorted(p.relative_to(tuned.out) for p in tuned.out.rglob("*")) == before

@@ -10,10 +10,6 @@ from pathlib import Path
 
 import pytest
 
-from tests.evaluation.test_eval import HAVE_POLICY
-
-pytestmark = pytest.mark.skipif(not HAVE_POLICY, reason="OneShotPolicy is not there yet")
-
 SEED, BALLS = 5, 40
 SHIFT_M = 0.03
 

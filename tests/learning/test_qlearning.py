@@ -188,3 +188,14 @@ def test_convergence_needs_a_stable_greedy_profile_and_a_settled_effort():
     assert max(convergence([[0]] * 8, efforts, window=1)) == 5
     assert convergence([], []) == (0, 0)
     assert convergence(greedy, efforts, window=1) == (4, 5)  # the halves: greedy from trial 4, effort from trial 5
+
+
+def test_a_record_with_a_pitch_action_out_of_range_changes_nothing():
+    """Checked before the first entry changes: an index past the end would fail half-way through the update, and
+    a negative one would wrap silently to the last action."""
+    for bad in ((9, 2, 2, 2, 2), (2, 2, -1, 2, 2)):
+        learner = _learner()
+        record = TrialRecord(0, bad, (0.1,) * 5, weighed_kg=GOAL, joint_work_j=50.0)
+        with pytest.raises(ValueError, match="pitch action"):
+            learner.update(record)
+        assert not learner.q.any() and not learner.visits.any() and not learner.visits_depth.any()

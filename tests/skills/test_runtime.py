@@ -150,3 +150,22 @@ def test_the_scoop_keeps_its_depth_below_the_bed_surface_the_camera_measures(fol
     again = SkillRuntime.from_folder(folder)  # a branched trial's runtime: the saved state carries the surface
     again.set_state(runtimes[1].get_state())
     assert again.world.bed_surface_m == measured[1]
+
+
+def test_a_pour_that_timed_out_before_its_last_still_read_still_reports_what_it_delivered(folder):
+    """The unscoop weighed the payload still before the pour, then ran out of time before the read after orienting
+    back: delivered is carried minus the payload at its end, flagged provisional (not a missing reading the
+    coaching bandit would take for 0 g)."""
+    from oneshot_lerobot.skills.runtime import SkillRuntime
+
+    rt = SkillRuntime.from_folder(folder)
+    names = [s.name for s in rt.skills]
+    pour = rt.skills[names.index("unscoop")]
+    pour.before_mass, pour.after_mass, pour.outcome = 0.060, None, "timeout"
+    rt.payload_log = [("retract", 0.061), ("transport", 0.060), ("unscoop", 0.020)]
+    rt.index = len(rt.skills)  # the runtime moved on: no skill running
+    estimate = rt._ft_estimate()
+    assert estimate["delivered_kg"] == pytest.approx(0.040) and estimate["delivered_provisional"] is True
+    pour.after_mass = 0.021  # the still read after orienting back, when there is one, is what counts
+    estimate = rt._ft_estimate()
+    assert estimate["delivered_kg"] == pytest.approx(0.039) and estimate["delivered_provisional"] is False
