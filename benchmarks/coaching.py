@@ -39,10 +39,11 @@ os.environ.setdefault("SVT_LOG", "1")
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from oneshot_lerobot.learning.bandit import GOAL_TOLERANCE_KG as TOLERANCE_KG  # noqa: E402  (the one +-5 g band)
+
 GOAL_TRIALS = 10
 GOAL_WITHIN_PC = 80.0
 GOAL_INTERPOLATED_PC = 70.0
-TOLERANCE_KG = 0.005
 MAX_SPILL_KG = 0.010
 SKILL, AXIS = "scoop", "z"
 
@@ -158,6 +159,7 @@ def main() -> int:
     hits: dict[str, list] = {}
     interpolated: list[float] = []
     checks: list[str] = []
+    memo_ok = True  # every real `oneshot coach` run saw the outcomes the bandits were replayed on
     for seed in args.seeds:
         t0 = time.perf_counter()
         policy = Path(args.cache) / str(seed) / "tuned"
@@ -191,11 +193,10 @@ def main() -> int:
             converged[method][f"{1000 * goal:g}"].append(c)
             if cs == args.coach_seeds[0]:
                 answers[(goal, method)] = arms[bandit.greedy()]
-            tried = table.outcomes.get((bed, arms[bandit.greedy()]))
+            tried = table.outcomes[(bed, arms[bandit.greedy()])]  # both methods answer with a tried arm
             print(f"demo seed {seed} coach seed {cs} goal {1000 * goal:g} g {method}: converged after {c} trials, "
-                  f"answer z {1000 * arms[bandit.greedy()]:+.1f} mm "
-                  + (f"delivering {1000 * tried[1]:.1f} g" if tried else "(predicted, not tried)")
-                  + f" (uncoached {1000 * table.uncoached[bed][1]:.1f} g)")
+                  f"answer z {1000 * arms[bandit.greedy()]:+.1f} mm delivering {1000 * tried[1]:.1f} g (uncoached "
+                  f"{1000 * table.uncoached[bed][1]:.1f} g)")
         if args.bandit_only:
             print(f"demo seed {seed}: {table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
             continue
@@ -209,6 +210,7 @@ def main() -> int:
         same = sum(abs(r["delivered_kg"] - table.get([(bed, r["arm_value"])])[0][0]) < 1e-9 for r in rows)
         checks.append(f"demo seed {seed}: `oneshot coach` matched the memoised outcomes on {same}/{len(rows)} trials")
         print(checks[-1])
+        memo_ok = memo_ok and same == len(rows)
         both = out / str(seed) / "coached_lo_hi"
         coach(first, both, CoachInput(hi, SKILL, AXIS, "up"), trials=args.trials, method=args.methods[0],
               seed=args.coach_seeds[0], overwrite=True, progress=False)
@@ -257,6 +259,9 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"converged": converged, "within_pc": hits,
                                                   "interpolated_pc": interpolated, "checks": checks}, indent=1))
+    if not memo_ok:
+        print("the memoised outcomes differ from a real `oneshot coach` run: the bandit figures above are not valid")
+        return 1
     return 0
 
 

@@ -41,6 +41,7 @@ from .._util import json_default
 from ..constants import COACH_META_FILE
 from ..learning.bandit import (
     BANDIT_FORMAT,
+    CONVERGED_RUN,
     BanditSettings,
     CoachBandit,
     CoachingError,
@@ -126,7 +127,7 @@ def unmet_goal_advice(report: dict[str, Any]) -> str | None:
 def convergence_line(report: dict[str, Any]) -> str:
     """Where the run converged (3 greedy trials in a row within the tolerance of the goal, ground truth), or that it
     did not (`bandit.converged_trial` is None)."""
-    criterion = f"3 greedy trials in a row within +-{report['tolerance_g']:g} g of the goal, ground truth"
+    criterion = f"{CONVERGED_RUN} greedy trials in a row within +-{report['tolerance_g']:g} g of the goal, ground truth"
     if report["converged_trial"] is None:
         return f"not converged within {report['trials']} trials ({criterion})"
     return f"converged ({criterion}) after {report['converged_trial']} trials"

@@ -39,6 +39,8 @@ SIGNS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0}  # any axis: th
 AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), ("up", "down"),  # x y z
                                         ("left", "right"), ("down", "up"), ("left", "right"))))  # roll pitch yaw
 BANDIT_FORMAT = "oneshot-lerobot coaching v1"
+GOAL_TOLERANCE_KG = 0.005  # the goal band, +-5 g: the issue's figure, the reward's c1 band and convergence
+CONVERGED_RUN = 3  # greedy trials in a row inside the band that make a run converged
 
 
 class CoachingError(OneShotError, ValueError):
@@ -73,7 +75,7 @@ def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class BanditSettings:
-    tolerance_kg: float = 0.005  # the goal band: +-5 g
+    tolerance_kg: float = GOAL_TOLERANCE_KG
     c1: float = 1.0  # reward inside the band
     c2: float = 2.0  # the largest penalty outside it (c2 > c1 > 0)
     epsilon0: float = 0.3
@@ -163,12 +165,10 @@ class CoachBandit:
             # steers the search; on a granular, noisy fill it can promise what no arm delivers)
             return int(np.nanargmin(np.abs(self.tried_means_kg() - self.goal_kg)))
         values = self.values
-        best = np.flatnonzero(values == values.max())
         if self.method == "epsilon" and self.counts.any():
             # the answer is a tried arm: an untried one's 0 only makes the search try it
-            tried_values = np.where(self.counts > 0, values, -np.inf)
-            return int(np.flatnonzero(tried_values == tried_values.max())[0])
-        return int(best[0])
+            values = np.where(self.counts > 0, values, -np.inf)
+        return int(np.flatnonzero(values == values.max())[0])
 
     # ------------------------------------------------------------------ choosing
     def choose(self, trial: int) -> int:
@@ -269,7 +269,7 @@ def simulate(bandits: list[CoachBandit], trials: int, outcomes) -> list[tuple[li
 
 
 def converged_trial(records: list[CoachTrial], truth_kg: list[float], goal_kg: float, greedy_history: list[int],
-                    tolerance_kg: float = 0.005, run: int = 3) -> int | None:
+                    tolerance_kg: float = GOAL_TOLERANCE_KG, run: int = CONVERGED_RUN) -> int | None:
     """The trial count after which the greedy arm delivered within the tolerance of the goal (ground truth) on `run`
     consecutive trials that played it (None: never). One arm: a streak restarts when the greedy arm changes, even
     when the new arm also lands in the band (three neighbouring arms hitting once each is not an answer that
