@@ -7,7 +7,7 @@ PY := .venv/bin/python
 setup:
 	@bash scripts/setup.sh
 
-## the main job on the twin: record a demonstration (and, as the pipeline grows, everything after it)
+## the main job on the twin: record, convert, learn, self-evaluate, evaluate, coach, replay (README: make demo)
 demo: setup
 	.venv/bin/oneshot demo --out out/demo --overwrite
 

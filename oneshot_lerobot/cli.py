@@ -20,7 +20,7 @@ DEMO_EVAL_SUITE = DEFAULT_SUITE
 DEMO_EVAL_EPISODES = 6  # the demo's evaluation: enough to see the spread, short enough for one command
 DEMO_EVAL_VIDEOS = 2
 MIN_CALIBRATION_DRAGS = 5  # one more than the constants of the larger RFT fit
-DEMO_SELFEVAL_TRIALS = 16  # keeps `make demo` under about 10 minutes on 2 cores
+DEMO_SELFEVAL_TRIALS = 16  # about 3 of `make demo`'s 19 minutes on 2 cores (its greedy decisions settle by ~12)
 DEMO_COACH_GOAL_G = 100.0  # the paper's coaching goal ("unscoop 100 g")
 DEMO_COACH_SCOOP_TRIALS = 12  # the scoop on z first: what it carries sets what the pour can deliver
 DEMO_COACH_POUR_TRIALS = 6  # then the paper's input, the unscoop on pitch down
@@ -908,8 +908,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on the twin, end to end, with a report",
                        description="Record a demonstration in the twin as a rosbag, inspect it, convert it into a "
                                    "LeRobot dataset with the shipped Kinect recipe, learn the skill sequence from its "
-                                   "pixels, evaluate the learned policy on randomized twin episodes, and report what "
-                                   "each holds.")
+                                   "pixels, self-evaluate the scoop (Q-learning, RFT bootstrap), evaluate the learned "
+                                   "and the self-evaluated policy side by side on randomized twin episodes, coach the "
+                                   "self-evaluated policy to the paper's 100 g and evaluate it there, replay the first "
+                                   "eval episode from its dataset, and report what each holds (about 19 minutes on 2 "
+                                   "cores).")
     p.add_argument("--out", default="out/demo", help="folder for everything the run makes (default out/demo)")
     p.add_argument("--format", choices=BAG_FORMATS, default="ros1", help="bag storage (default ros1)")
     p.add_argument("--eval-episodes", type=int, default=DEMO_EVAL_EPISODES,

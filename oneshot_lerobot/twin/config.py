@@ -89,7 +89,9 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """Solver settings measured to hold a granular bed on a CPU core (see DESIGN.md section 4)."""
+    """Solver settings measured to hold a granular bed on a CPU core: a 2 ms step keeps 5 mm steel balls from passing
+    through each other or the walls under the scoop's push, and the CG solver converges in about 2 of its 20
+    iterations on a settled bed (the cost per step is the contacts' constraint rows, not the iterations)."""
 
     timestep: float = 0.002
     iterations: int = 20
