@@ -89,9 +89,10 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """Solver settings measured to hold a granular bed on a CPU core: a 2 ms step keeps 5 mm steel balls from passing
-    through each other or the walls under the scoop's push, and the CG solver converges in about 2 of its 20
-    iterations on a settled bed (the cost per step is the contacts' constraint rows, not the iterations)."""
+    """Solver settings measured to hold a granular bed of ~300 balls near real time on one CPU core: CG (Newton is
+    unusable for piles), a 2 ms step with `implicitfast` (balls tunnel through a thin moving scoop at larger steps).
+    On a settled bed CG converges in about 2 of its 20 iterations, so a step costs its contacts' constraint rows,
+    not the iterations."""
 
     timestep: float = 0.002
     iterations: int = 20
