@@ -210,6 +210,15 @@ def tuned_scoop(spec, offsets, depth_offset_m: float):
     return spec
 
 
+def tuned_sequence(sequence, offsets, depth_offset_m: float):
+    """The sequence with every scoop skill at the learned profile: the trials set the tunables by skill name (the
+    runtime's `retune`), so a sequence with two scoops ran both with it, and the policy must do what was tried."""
+    for i, spec in enumerate(sequence.skills):
+        if spec.skill == SCOOP:
+            sequence = sequence.replace_skill(i, tuned_scoop(spec, offsets, depth_offset_m))
+    return sequence
+
+
 def convergence_fields(greedy_history, efforts) -> dict[str, int]:
     """The convergence criterion's two halves (`qlearning.convergence`) and the trial after which both hold, as
     reports store them. A run's last trial always meets the effort half (its running median is the final value), so
@@ -318,7 +327,7 @@ def self_evaluate(policy: str | Path, out: str | Path, *, trials: int = DEFAULT_
     efforts = [p["ft_work_j"] for p in per_trial]
     report = _report(folder, out, trials, bootstrap, seed, settings, learner, base, rft, goal, goal_kg,
                      per_trial, efforts, greedy_history, suite, runner)
-    tuned = sequence.replace_skill(index, tuned_scoop(spec, greedy, learner.greedy_depth_offset()))
+    tuned = tuned_sequence(sequence, greedy, learner.greedy_depth_offset())
     name = qtable_name(folder, spec)
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
@@ -513,15 +522,13 @@ def rebuild_offline(rollouts: str | Path, out: str | Path, *, policy: str | Path
     index = int(meta["skill_index"])
     if not 0 <= index < len(sequence) or sequence.skills[index].skill != SCOOP:
         raise SelfEvalError(f"{folder}: skill {index} is not a scoop: the trials were run with another policy")
-    spec = sequence.skills[index]
     greedy = learner.greedy_offsets()
     name = meta["qtable"]
     with atomic_output(out, overwrite=overwrite, what="policy folder") as staging:
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         shutil.rmtree(staging / pf.SELFEVAL_DIR, ignore_errors=True)
-        pf.write_skill_sequence(staging, sequence.replace_skill(index, tuned_scoop(
-            spec, greedy, learner.greedy_depth_offset())))
+        pf.write_skill_sequence(staging, tuned_sequence(sequence, greedy, learner.greedy_depth_offset()))
         for artefact in _artefacts(learner, index, name, settings, meta["bootstrap"], meta["base_offsets"],
                                    meta["goal_kg"], int(meta["seed"]), len(records), Path(rollouts).resolve()):
             artefact.save(staging, overwrite=True)

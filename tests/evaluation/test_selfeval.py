@@ -236,3 +236,19 @@ def test_an_offline_rebuild_of_a_changed_dataset_or_into_its_own_folder_is_one_l
     before = sorted(p.relative_to(tuned.out) for p in tuned.out.rglob("*"))
     assert "holds the trial dataset" in fails(tuned.out / ROLLOUTS_DIR, tuned.out, "--overwrite")
     assert sorted(p.relative_to(tuned.out) for p in tuned.out.rglob("*")) == before
+
+
+def test_every_scoop_of_the_sequence_gets_the_profile_its_trials_ran(policy):
+    """Trials set the tunables by skill name, so a sequence with two scoops ran both with the profile: the tuned
+    policy sets both."""
+    from oneshot_lerobot.evaluation.selfeval import scoop_index, tuned_sequence
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    sequence = pf.read_skill_sequence(policy)
+    i = scoop_index(sequence)
+    doubled = sequence.replace_skill(len(sequence) - 1, sequence.skills[i])  # a second scoop at the end
+    tuned = tuned_sequence(doubled, (0.1,) * 5, -0.004)
+    scoops = [s for s in tuned.skills if s.skill == "scoop"]
+    assert len(scoops) == 2
+    assert all(s.tunables["orientation_offsets"] == [0.1] * 5 and s.tunables["depth_offset"] == -0.004 for s in scoops)
+    assert [s.skill for s in tuned.skills if s.skill != "scoop"] == [s.skill for s in doubled.skills if s.skill != "scoop"]
