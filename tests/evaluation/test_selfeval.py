@@ -250,5 +250,7 @@ def test_every_scoop_of_the_sequence_gets_the_profile_its_trials_ran(policy):
     tuned = tuned_sequence(doubled, (0.1,) * 5, -0.004)
     scoops = [s for s in tuned.skills if s.skill == "scoop"]
     assert len(scoops) == 2
-    assert all(s.tunables["orientation_offsets"] == [0.1] * 5 and s.tunables["depth_offset"] == -0.004 for s in scoops)
+    for scoop in scoops:
+        assert tuple(scoop.tunables["orientation_offsets"]) == pytest.approx((0.1,) * 5)
+        assert scoop.tunables["depth_offset"] == pytest.approx(-0.004)
     assert [s.skill for s in tuned.skills if s.skill != "scoop"] == [s.skill for s in doubled.skills if s.skill != "scoop"]
