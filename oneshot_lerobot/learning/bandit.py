@@ -3,14 +3,15 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
 
 - Arms: offsets of the coached skill along the coached axis, in the coached direction, from the demonstrated pose
   (`coach_arms`): for a turn ROTATION_ARMS (rad, 0.2 .. 1.4 in 0.1 steps), for a move TRANSLATION_ARMS (m, 0.5 ..
-  12 mm in 0.5 mm steps), each times the direction's sign.
+  20 mm in 0.5 mm steps), each times the direction's sign.
 - Reward of a trial that delivered d for a goal G (kg): R = c1 inside the tolerance |d - G| <= tol, else
   -c2 min(|d - G| / G, 1): the paper's c1/c2 form (c2 > c1 > 0), shaped outside the band so that a near miss beats
   a far one.
 - `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
   (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
 - `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more).
-  While every trial fell short (or overshot) it steps beyond the tried range; once the goal is bracketed, an
+  While every trial fell short (or overshot) it steps beyond the tried range (to the side with more untried arms
+  where every tried arm delivered the same, e.g. nothing); once the goal is bracketed, an
   isotonic fit of delivered grams against the arm (scikit-learn; rising or falling as a line through the data says)
   picks the untried arm inside the bracket predicted nearest the goal, and it replays an arm that met the goal; a
   random neighbour with the decaying epsilon. Its answer is the tried arm whose deliveries came nearest the goal;
@@ -31,9 +32,11 @@ from ..skills.spec import COACH_AXES, COACH_ROTATIONS
 
 METHODS = ("epsilon", "model")
 ROTATION_ARMS = tuple(round(0.2 + 0.1 * k, 3) for k in range(13))  # rad: 0.2 .. 1.4 (a pour's whole tilt is ~1.35)
-# m: 0.5 .. 12 mm in 0.5 mm steps. The scoop's fill is steep in its depth (about 13 g per mm near the
-# demonstrated depth on the twin), so steps finer than the +-5 g goal band need half a millimetre.
-TRANSLATION_ARMS = tuple(round(0.0005 * k, 4) for k in range(1, 25))
+# m: 0.5 .. 20 mm in 0.5 mm steps. The scoop's fill is steep in its depth (about 13 g per mm near the
+# demonstrated depth on the twin), so steps finer than the +-5 g goal band need half a millimetre; and the range
+# reaches 20 mm because a self-evaluated scoop may drag up to 6 mm deeper than demonstrated (its `depth_offset`):
+# 12 mm up from there still carried 45 g on two of three beds, more than the 15-35 g partial goals.
+TRANSLATION_ARMS = tuple(round(0.0005 * k, 4) for k in range(1, 41))
 SIGNS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0}  # any axis: the sign itself
 # pitch is nose-down positive: the coach's "pitch down" tilts the lip down
 AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), ("up", "down"),  # x y z
@@ -200,8 +203,12 @@ class CoachBandit:
                 delivered > self.goal_kg + self.settings.tolerance_kg):
             # every trial fell short (or overshot): step beyond the tried range, towards the goal
             short = bool(np.all(delivered < self.goal_kg))
-            order = self._order()
-            more = short == (order > 0)
+            if len(tried) > 1 and np.ptp(delivered) <= self.settings.tolerance_kg:
+                # every tried arm delivered the same (e.g. nothing: a scoop coached up past the bed's top): the
+                # order says nothing, so look on the side with more arms left untried
+                more = len(self.arms) - 1 - max(tried) > min(tried)
+            else:
+                more = short == (self._order() > 0)
             edge = max(tried) if more else min(tried)
             step = max(1, len(self.arms) // 6)
             choice = int(np.clip(edge + (step if more else -step), 0, len(self.arms) - 1))

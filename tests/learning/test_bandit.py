@@ -32,7 +32,7 @@ def test_arms_follow_the_axis_and_the_direction():
     assert coach_arms("pitch", "down") == ROTATION_ARMS  # nose down is positive pitch
     assert coach_arms("pitch", "up") == tuple(-a for a in ROTATION_ARMS)
     assert all(a < 0 for a in coach_arms("z", "down")) and all(a > 0 for a in coach_arms("z", "up"))
-    assert coach_arms("z", "up") == TRANSLATION_ARMS and max(TRANSLATION_ARMS) <= 0.012
+    assert coach_arms("z", "up") == TRANSLATION_ARMS and max(TRANSLATION_ARMS) == 0.020 and len(TRANSLATION_ARMS) == 40
     with pytest.raises(CoachingError, match="direction 'sideways' for pitch: choose one of down, up"):
         coach_arms("pitch", "sideways")
     with pytest.raises(CoachingError, match="axis 'w'"):
