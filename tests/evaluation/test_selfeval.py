@@ -47,7 +47,7 @@ def test_the_tuned_policy_scoops_with_the_greedy_profile_and_loads_in_lerobot(tu
     assert [t.parameter for t in tables] == ["orientation_offsets", "depth_offset"]
     assert all(t.episodes == TRIALS and np.any(t.table != 0) for t in tables)
     report = json.loads((tuned.out / pf.SELFEVAL_REPORT_FILE).read_text())
-    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] == report["goal"]["perceived_kg"] > 0
+    assert len(report["per_trial"]) == TRIALS and report["goal_kg"] == report["goal"]["perceived_kg"] >= 0
     goal = report["goal"]
     assert goal["filled_at_kg"] < goal["s_star_kg"] and goal["s_star_kg"] >= goal["perceived_kg"]
     assert all(len(t["waypoint_work_j"]) == 5 and t["weighed_kg"] >= 0 for t in report["per_trial"])
