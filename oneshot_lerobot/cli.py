@@ -363,10 +363,16 @@ def cmd_coach(args: argparse.Namespace) -> int:
         if not args.rollouts:
             raise UserError("--offline rebuilds the bandit from stored trials: pass --rollouts DIR (a coach/rollouts "
                             "folder `oneshot coach` wrote)")
+        import json
+
+        from .constants import COACH_META_FILE
+        from .learning.bandit import arm_label
+
         bandit = rebuild_offline(Path(args.rollouts))
+        axis = json.loads((Path(args.rollouts) / COACH_META_FILE).read_text())["input"]["axis"]
         print(f"rebuilt offline from {args.rollouts} ({len(bandit.records)} trials, no simulator): values "
               f"{[round(v, 3) for v in bandit.values.tolist()]}, greedy arm {bandit.greedy()} "
-              f"({bandit.arms[bandit.greedy()]:+.3f})")
+              f"({arm_label(bandit.arms[bandit.greedy()], axis)})")
         return 0
     if not args.policy or not args.out:
         raise UserError("--policy and --out are required (the policy folder to coach and the new folder)")

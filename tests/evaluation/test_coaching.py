@@ -83,7 +83,7 @@ def test_the_offline_rebuild_gives_the_online_values(coached):
     bandit = rebuild_offline(coached / "coach" / "rollouts")
     assert np.array_equal(bandit.values, np.array(report["values"])) and bandit.greedy() == report["greedy_arm"]
     proc = _run("coach", "--offline", "--rollouts", str(coached / "coach" / "rollouts"))
-    assert proc.returncode == 0 and f"greedy arm {report['greedy_arm']}" in proc.stdout
+    assert proc.returncode == 0 and f"greedy arm {report['greedy_arm']} ({report['greedy_value']:+.2f} rad)" in proc.stdout
     not_coaching = _run("coach", "--offline", "--rollouts", str(coached / "qtables"))
     assert not_coaching.returncode == 2 and len(not_coaching.stderr.strip().splitlines()) == 1
 
