@@ -156,9 +156,16 @@ def test_ctrl_c_leaves_nothing(tmp_path):
     proc = subprocess.Popen([*ONESHOT, "convert", str(bag), "--recipe", str(recipe), "--out", str(out), "--quiet"],
                             cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline and not any(".partial" in p.name for p in tmp_path.iterdir()):
+
+    def writing() -> bool:
+        """The dataset's own files are there: LeRobot is imported and writing. (A SIGINT that lands while CPython
+        runs an import lock's weakref callback is printed as "Exception ignored" and lost, as a second Ctrl-C
+        would not be; the test waits until the imports are over instead of racing them.)"""
+        return any(".partial" in p.name and any(p.rglob("info.json")) for p in tmp_path.iterdir())
+
+    while time.time() < deadline and not writing():
         time.sleep(0.05)
-    assert any(".partial" in p.name for p in tmp_path.iterdir()), "the conversion never started"
+    assert writing(), "the conversion never started writing"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
