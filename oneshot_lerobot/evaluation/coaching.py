@@ -314,8 +314,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     spec = sequence.skills[index].with_tunable(parameter, tuned_value)
     tuned = sequence.replace_skill(index, spec)
     name = f"coach_{request.skill}_{request.axis}"
+    previous = [json.loads((Path(e) / pf.COACH_REPORT_FILE).read_text()) for e in earlier]  # read once
     # the policy the person coached: for a later input of the same coaching, the one its first input started from
-    origin = json.loads((Path(earlier[0]) / pf.COACH_REPORT_FILE).read_text())["policy"] if earlier else str(folder)
+    origin = previous[0]["policy"] if previous else str(folder)
     report = {
         "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin, "out": str(publish_as),
         "input": request.to_json(), "method": method, "trials": trials, "full_trials": full_trials, "seed": seed,
@@ -329,11 +330,11 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         "greedy_history": greedy_history, "suite": suite.to_dict(), "runner": runner.describe(), "qtable": name,
         "per_trial": rows, "trials_planned": planned,
         "changed_to": None if next_input is None else next_input.to_json(),
-        "earlier": [json.loads((Path(e) / pf.COACH_REPORT_FILE).read_text())["input"] for e in earlier],
+        "earlier": [r["input"] for r in previous],
     }
     # where this run's trials will be read from once the coaching is over: an input the coach changed away from
     # goes under EARLIER_DIR of the folder the last input's run becomes
-    rollouts_home = (publish_as / earlier_dir(len(earlier) + 1, request) / "rollouts" if next_input is not None
+    rollouts_home = (publish_as / earlier_dir(len(earlier) + 1, request.to_json()) / "rollouts" if next_input is not None
                      else publish_as / ROLLOUTS_DIR)
     answers = [a for a in read_answers(folder) if not (a["skill_index"] == index and a["parameter"] == parameter
                                                         and abs(a["goal_kg"] - request.goal_kg) < GOAL_MATCH_KG)]
@@ -343,10 +344,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
         staging.mkdir()
         pf.copy_policy_files(folder, staging)
         shutil.rmtree(staging / pf.COACH_DIR, ignore_errors=True)
-        for k, folder_k in enumerate(earlier, 1):  # the earlier inputs' trials, plots and reports
-            previous = json.loads((Path(folder_k) / pf.COACH_REPORT_FILE).read_text())
-            kept = staging / earlier_dir(k, CoachInput(request.goal_kg, **{key: previous["input"][key] for key in
-                                                                           ("skill", "axis", "direction")}))
+        for k, (folder_k, report_k) in enumerate(zip(earlier, previous), 1):  # earlier inputs' trials, plots, reports
+            kept = staging / earlier_dir(k, report_k["input"])
             shutil.copytree(Path(folder_k) / pf.COACH_DIR, kept, ignore=shutil.ignore_patterns("earlier"))
             shutil.copy2(Path(folder_k) / pf.COACH_REPORT_FILE, kept / pf.COACH_REPORT_FILE)
         pf.write_skill_sequence(staging, tuned)
@@ -381,10 +380,10 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     return CoachResult(out, report, next_input)
 
 
-def earlier_dir(k: int, request: CoachInput) -> str:
-    """Where the k-th input of a coaching (one the coach changed away from) keeps its trials, in the coached
-    policy folder."""
-    return f"{EARLIER_DIR}/{k}_{request.skill}_{request.axis}_{request.direction}"
+def earlier_dir(k: int, coach_input: dict) -> str:
+    """Where the k-th input of a coaching (one the coach changed away from; `CoachInput.to_json()`, as its report
+    stores it) keeps its trials, in the coached policy folder."""
+    return f"{EARLIER_DIR}/{k}_{coach_input['skill']}_{coach_input['axis']}_{coach_input['direction']}"
 
 
 def read_answers(folder: str | Path) -> list[dict]:
