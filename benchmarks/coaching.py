@@ -134,7 +134,13 @@ def main() -> int:
     from oneshot_lerobot.evaluation import evaluate
     from oneshot_lerobot.evaluation.coaching import CoachInput, coach, coach_seed, goal_policy, policy_with
     from oneshot_lerobot.evaluation.suite import load_suite
-    from oneshot_lerobot.learning.bandit import CoachBandit, coach_arms, converged_trial, simulate
+    from oneshot_lerobot.learning.bandit import (
+        CoachBandit,
+        coach_arms,
+        converged_trial,
+        expected_order,
+        simulate,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 101, 202])
@@ -179,7 +185,7 @@ def main() -> int:
                     direction = "down" if table.uncoached[bed][1] < goal else "up"
                 arms = coach_arms(AXIS, direction)
                 for method in args.methods:
-                    bandits.append(CoachBandit(arms, goal, method, seed=cs))
+                    bandits.append(CoachBandit(arms, goal, method, seed=cs, order=expected_order(SKILL, AXIS, direction)))
                     tags.append((cs, bed, goal, method, arms))
 
         def outcomes(batch):

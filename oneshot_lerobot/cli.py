@@ -60,6 +60,12 @@ def _add_twin_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--height", type=int, default=None, help="camera image height in pixels (default 480)")
 
 
+def _given(value, default):
+    """A flag's value where it was given (0 included: the check that follows refuses it in one line), else the
+    default. `value or default` would quietly run a refused 0 as the default."""
+    return default if value is None else value
+
+
 def _add_runner_options(p: argparse.ArgumentParser, *, what: str, default_workers: str) -> None:
     """`--workers`, `--backend`, `--ray-address`: the same on every verb that runs jobs (parallel.py)."""
     from .parallel import BACKENDS, DEFAULT_BACKEND
@@ -87,7 +93,8 @@ def _base_config(args: argparse.Namespace):
     if args.target_xy is not None:
         cfg = cfg.replace(target=dataclasses.replace(cfg.target, position=args.target_xy))
     if getattr(args, "width", None) is not None or getattr(args, "height", None) is not None:
-        cam = dataclasses.replace(cfg.camera, width=args.width or cfg.camera.width, height=args.height or cfg.camera.height)
+        cam = dataclasses.replace(cfg.camera, width=_given(args.width, cfg.camera.width),
+                                  height=_given(args.height, cfg.camera.height))
         scale = cam.height / float(CAMERA_HEIGHT)
         cfg = cfg.replace(camera=dataclasses.replace(cam, fx=cfg.camera.fx * scale, fy=cfg.camera.fy * scale))
     return cfg
@@ -146,7 +153,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
         try:
             if out is None and not args.dry_run:
                 raise UserError("--out is required (the dataset root folder to create), except with --dry-run")
-            runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+            runner = RunnerConfig(args.backend, _given(args.workers, 1), args.ray_address)
             bags, notes = expand_bags(args.bags)
             for note in notes:
                 print(note, file=sys.stderr if args.json else sys.stdout)
@@ -188,7 +195,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
     result = learn(Path(args.dataset), Path(args.out), episode=args.episode, objects=args.objects, poses=args.poses,
-                   overwrite=args.overwrite, bc_dataset=Path(args.bc_dataset) if args.bc_dataset else None)
+                   overwrite=args.overwrite, bc_dataset=Path(args.bc_dataset) if args.bc_dataset else None,
+                   progress=not args.quiet)
     print("\n".join(result.lines()))
     return 0
 
@@ -244,7 +252,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if len(chosen) > 1:
         raise UserError("--episode, --episodes and --all: give one of them")
     spec = None if args.all else (str(args.episode) if args.episode is not None else (args.episodes or "0"))
-    runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+    runner = RunnerConfig(args.backend, _given(args.workers, 1), args.ray_address)
     result = replay(Path(args.dataset), Path(args.out), episodes=spec, video=args.video, runner=runner,
                     overwrite=args.overwrite, progress=not args.quiet)
     print("\n".join(result.lines()))
@@ -269,7 +277,7 @@ def cmd_self_eval(args: argparse.Namespace) -> int:
         raise UserError("--rollouts is read only with --offline (an online run writes its own trial dataset)")
     if not args.policy:
         raise UserError("--policy is required (the policy folder to self-evaluate, e.g. out/demo/policy)")
-    runner = RunnerConfig(args.backend, args.workers or default_workers(), args.ray_address)
+    runner = RunnerConfig(args.backend, _given(args.workers, default_workers()), args.ray_address)
     from .evaluation.suite import load_suite
     from .resources import find
 
@@ -363,6 +371,9 @@ def cmd_coach(args: argparse.Namespace) -> int:
         if not args.rollouts:
             raise UserError("--offline rebuilds the bandit from stored trials: pass --rollouts DIR (a coach/rollouts "
                             "folder `oneshot coach` wrote)")
+        if args.out or args.policy:
+            raise UserError("--offline rebuilds the bandit's values from --rollouts and prints them; it writes no "
+                            "policy: drop --out and --policy (the coached policy is the folder the trials came from)")
         import json
 
         from .constants import COACH_META_FILE
@@ -393,7 +404,7 @@ def cmd_coach(args: argparse.Namespace) -> int:
     if int(settings["seed"]) < 0:
         raise UserError(f"--seed {settings['seed']}: a seed is 0 or more")
     request = CoachInput(goal_g / 1000.0, str(settings["skill"]), str(settings["axis"]), str(settings["direction"]))
-    runner = RunnerConfig(args.backend, args.workers or 1, args.ray_address)
+    runner = RunnerConfig(args.backend, _given(args.workers, 1), args.ray_address)
     from .evaluation.suite import load_suite
     from .resources import find
 
@@ -559,8 +570,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     tuned = out_dir / "policy_selfeval"
     print(f"\n[5/{steps}] self-evaluating the scoop on the twin ({DEMO_SELFEVAL_TRIALS} trials, Q-learning "
           f"bootstrapped by RFT) -> {tuned}")
+    from .parallel import RunnerConfig, default_workers
+
+    # two trials at once, like `oneshot self-eval`: the table is the same with any number of workers
     selfeval = self_evaluate(policy, tuned, trials=DEMO_SELFEVAL_TRIALS, overwrite=args.overwrite,
-                             progress=not args.quiet)
+                             progress=not args.quiet, runner=RunnerConfig(workers=default_workers()))
     print("\n".join(selfeval.lines()))
 
     suite = load_suite(DEMO_EVAL_SUITE).replace(episodes=args.eval_episodes)
@@ -679,8 +693,17 @@ def _fetch_repo_arg(args: argparse.Namespace, name: str, kind: str) -> None:
         hub.go_offline()
 
 
+class OneLineErrors(argparse.ArgumentParser):
+    """argparse with its usage errors (an unknown flag, a value not among the choices, a number that is not one) as
+    one line and exit 2, like every other error of the tool: `oneshot VERB: error: ... (see oneshot VERB --help)`.
+    argparse itself prints the whole usage block first."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrors(
         prog="oneshot",
         description="One demonstration of a contact-rich task in, a LeRobot policy out. Stages read and write "
                     "artefacts (rosbags, LeRobot v3.0 datasets, policy folders); the MuJoCo twin of the scooping "
@@ -763,6 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the tracked tool pose), action (the next pose as the twin's 13-D action), skill.index, "
                         "segment.index and pik per frame, the RGB video (default: not written)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing policy folder (and --bc-dataset)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser("eval", help="evaluate a policy on randomized twin episodes: eval_info.json, videos, plots",

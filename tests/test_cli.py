@@ -39,15 +39,16 @@ def test_help_imports_no_heavy_module():
         (["--radius", "-0.001"], "radius must be > 0"),
         (["--source-xy", "0.6,0.1"], "does not fit on the"),
         (["--source-xy", "oops"], "is not 'X,Y'"),
-        (["--format", "zip"], "invalid choice"),
+        (["--format", "zip"], "invalid choice"),  # argparse's own error: one line too, no usage block
+        (["--width", "0"], "at least 16x16 pixels"),  # a 0 is refused, not taken for the default
     ],
 )
 def test_bad_settings_one_line_exit_2(tmp_path, args, fragment):
     out = tmp_path / "x.bag"
     proc = _run("record", "--out", str(out), "--quiet", *args)
     assert proc.returncode == 2
-    last = proc.stderr.strip().splitlines()[-1]
-    assert fragment in last
+    (line,) = proc.stderr.strip().splitlines()
+    assert fragment in line
     assert "Traceback" not in proc.stderr
     assert not out.exists()
 
@@ -75,3 +76,19 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("verb", [
+    ["replay", "--dataset", "DIR", "--out", "OUT"],
+    ["self-eval", "--policy", "DIR", "--out", "OUT"],
+    ["coach", "--policy", "DIR", "--out", "OUT", "--goal-g", "50"],
+    ["convert", "DIR/x.bag", "--recipe", "twin_kinect.yaml", "--out", "OUT"],
+])
+def test_workers_0_is_refused_by_every_verb_that_runs_jobs(tmp_path, verb):
+    """`--workers 0` is one line and exit 2 everywhere (`oneshot eval` refused it; the others ran it as the default)."""
+    args = [a.replace("DIR", str(tmp_path)).replace("OUT", str(tmp_path / "out")) for a in verb]
+    proc = _run(*args, "--workers", "0")
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert "--workers 0: must be at least 1" in line
+    assert not (tmp_path / "out").exists()

@@ -74,7 +74,8 @@ def _check_layout(root: Path) -> None:
         raise DatasetError(f"{root}: no such dataset folder")
     info_path = root / INFO_FILE
     if not info_path.is_file():
-        raise DatasetError(f"{root} is not a LeRobot dataset (no {INFO_FILE}): pass the folder `oneshot convert` wrote")
+        raise DatasetError(f"{root} is not a LeRobot dataset (no {INFO_FILE}): pass a dataset folder (what `oneshot "
+                           "convert` wrote, or the rollouts of an eval, a self-evaluation or a coaching)")
     info = _read_json(info_path, root)
     version = str(info.get("codebase_version", "")) if isinstance(info, dict) else ""
     if not version.startswith(SUPPORTED_MAJOR):

@@ -6,8 +6,10 @@ A coaching of policy P into P2:
    (`learning.bandit.coach_arms`: the arms are offsets from the demonstrated pose along it);
 2. trials on the twin through the one runner (`trials.TrialJob`). Branched (the default): one full run captures the
    twin at the start of the coached skill, and every trial re-runs from that state with the arm's offset
-   (`coach_<axis>` tunable) to the end of the sequence; `full_trials=True`: every trial a full episode on its own bed,
-   as a real robot would;
+   (`coach_<axis>` tunable) to the end of the sequence; an arm played again on that branch is not simulated again
+   (the twin is deterministic and a branched trial is a function of its branch and its arm: the first run's trial
+   is reused, its row saying `same_as_trial`, its episode stored again); `full_trials=True`: every trial a full
+   episode on its own bed, as a real robot would;
 3. the reward comes from what the wrist F/T weighed: the payload held still before the pour minus after it (the
    unscoop's two still reads); the twin's masses only score (`truth_delivered_kg`);
 4. P2: P's files with the greedy arm set, `qtables/coach_<skill>_<axis>.{npz,json}` (the bandit's values per arm),
@@ -50,6 +52,7 @@ from ..learning.bandit import (
     coach_arms,
     converged_trial,
     direction_sign,
+    expected_order,
     replay,
 )
 from ..outputs import atomic_output, refuse_existing
@@ -85,6 +88,20 @@ class CoachInput:
                 "direction": self.direction}
 
 
+def _untried_towards_goal(report: dict[str, Any], means: dict[int, float], *, more: bool) -> list[int]:
+    """The untried arms beyond the tried ones on the side that delivers more (`more`) or less: that side from the
+    tried arms' slope where two were tried, else from `expected_order`."""
+    arms = sorted(means)
+    if len(arms) > 1:
+        order = 1.0 if np.polyfit(arms, [means[a] for a in arms], 1)[0] >= 0 else -1.0
+    else:
+        c = report["input"]
+        order = expected_order(c.get("skill", ""), c.get("axis", ""), c.get("direction", ""))
+    outwards = (order > 0) == more  # towards higher arm indices
+    n = len(report.get("arms") or [])
+    return list(range(max(arms) + 1, n)) if outwards else list(range(0, min(arms)))
+
+
 def unmet_goal_advice(report: dict[str, Any]) -> str | None:
     """What to tell the person when no trial's F/T reading met the goal (None when one did): whether the tried arms
     made no difference (on the twin every tilt of the pour delivers all the scoop carries), every one fell short or
@@ -106,14 +123,19 @@ def unmet_goal_advice(report: dict[str, Any]) -> str | None:
         carry = "up to carry less" if least > goal_g else "down to carry more"
         return (f"{head}; the {len(means)} tried arms made no difference ({least:.1f}-{most:.1f} g): this input does "
                 f"not change the quantity here, coach another (e.g. --skill scoop --axis z --direction {carry})")
-    if not above:
-        arm = max(means, key=means.get)
-        return (f"{head}; every tried arm fell short (the most: {means[arm]:.1f} g, arm {arm}): give a coaching "
-                f"input that carries more (e.g. --skill scoop --axis z --direction down), or more --trials")
-    if not below:
-        arm = min(means, key=means.get)
-        return (f"{head}; every tried arm delivered more (the least: {means[arm]:.1f} g, arm {arm}): coach the "
-                f"other direction, or an input that carries less (e.g. --skill scoop --axis z --direction up)")
+    if not above or not below:
+        arm = (max if not above else min)(means, key=means.get)
+        untried = _untried_towards_goal(report, means, more=not above)
+        said = (f"every tried arm fell short (the most: {means[arm]:.1f} g, arm {arm})" if not above else
+                f"every tried arm delivered more (the least: {means[arm]:.1f} g, arm {arm})")
+        if untried:
+            return (f"{head}; {said}, and the arms that would deliver {'more' if not above else 'less'} (arms "
+                    f"{min(untried)}-{max(untried)}) are untried: more --trials")
+        if not above:
+            return (f"{head}; {said}: give a coaching input that carries more (e.g. --skill scoop --axis z "
+                    f"--direction down)")
+        return (f"{head}; {said}: coach the other direction, or an input that carries less (e.g. --skill scoop "
+                f"--axis z --direction up)")
     lo = min(below, key=lambda a: goal_g - means[a])
     hi = min(above, key=lambda a: means[a] - goal_g)
     if abs(lo - hi) == 1:
@@ -246,7 +268,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     index = check_input(folder, sequence, request, trials)
     settings = settings or BanditSettings()
     arms = coach_arms(request.axis, request.direction)
-    bandit = CoachBandit(arms, request.goal_kg, method, settings, seed)
+    bandit = CoachBandit(arms, request.goal_kg, method, settings, seed,
+                         expected_order(request.skill, request.axis, request.direction))
     suite = suite or load_suite()
     twin = nominal_twin(folder)
     runner = runner or RunnerConfig()
@@ -265,6 +288,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     value_history: list[list[float]] = []
     truths: list[float] = []
     branch = capture_trial = next_input = None
+    tried: dict[float, tuple[int, Any]] = {}  # branched trials by arm value (see `same_as_trial`)
     planned = trials
     bar = tqdm(total=trials, desc="coach", unit="trial", disable=not progress, dynamic_ncols=True)
     try:
@@ -272,7 +296,13 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
             arm = bandit.choose(t)
             value = bandit.arms[arm]
             first = not full_trials and branch is None  # runs from the start, saves the twin before the skill
-            (result,) = run_trials([job(t, value, branch=branch, capture=first)], runner)
+            same_as = tried.get(value) if branch is not None else None
+            if same_as is not None:  # the same branch and arm: the deterministic twin would repeat it exactly
+                result = same_as[1]
+            else:
+                (result,) = run_trials([job(t, value, branch=branch, capture=first)], runner)
+                if result.branched:
+                    tried[value] = (t, result)
             if first:
                 branch, capture_trial = result.captured, t
                 if branch is None:
@@ -291,7 +321,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                    "truth_delivered_kg": truth, "truth_spilled_kg": float(result.masses.get("spilled", 0.0)),
                    "seed": result.seed, "n_balls": result.n_balls, "branched": result.branched,
                    "first_step": result.first_step, "branched_from": capture_trial if result.branched else None,
-                   "greedy_after": greedy_history[-1], "steps": result.steps, "wall_s": round(result.wall_s, 2)}
+                   "greedy_after": greedy_history[-1], "steps": result.steps,
+                   "same_as_trial": None if same_as is None else same_as[0],
+                   "wall_s": 0.0 if same_as is not None else round(result.wall_s, 2)}
             rows.append(row)
             traces.append(result.trace or [])
             bar.set_postfix_str(f"arm {arm_label(value, request.axis)} delivered {1000 * delivered:.1f} g (goal "
@@ -405,6 +437,8 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], floa
     only those goals can be run."""
     from ..learning.bandit import goal_value
 
+    if not goal_kg > 0:
+        raise CoachingError(f"--goal-g {1000 * goal_kg:g}: the goal must be more than 0 g")
     answers = read_answers(folder)
     if not answers:
         raise CoachingError(f"--goal-g: {folder} has no coached goals ({pf.COACH_ANSWERS_FILE}); coach it first with "
@@ -420,7 +454,7 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], floa
     at_goal = {key: goal_value(rows, goal_kg) for key, rows in by.items()
                if math.isclose(float(rows[0]["goal_kg"]), goal_kg, abs_tol=GOAL_MATCH_KG)}
     if not at_goal:
-        goals = ", ".join(f"{1000 * float(rows[0]['goal_kg']):g}" for rows in by.values())
+        goals = ", ".join(sorted({f"{1000 * float(rows[0]['goal_kg']):g}" for rows in by.values()}, key=float))
         raise CoachingError(f"--goal-g {1000 * goal_kg:g}: each coached input was coached at one goal ({goals} g): "
                             "coach one of them at a second goal to interpolate between")
     return at_goal
@@ -484,7 +518,9 @@ def rebuild_offline(rollouts: str | Path) -> CoachBandit:
     try:
         settings = BanditSettings(**meta["settings"])
         records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"])) for r in meta["trials"]]
-        return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records)
+        c = meta["input"]
+        order = expected_order(c["skill"], c["axis"], c["direction"])
+        return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records, order)
     except CoachingError:
         raise
     except KeyError as exc:

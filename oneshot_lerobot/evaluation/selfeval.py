@@ -222,9 +222,11 @@ def tuned_sequence(sequence, offsets, depth_offset_m: float):
 def convergence_fields(greedy_history, efforts) -> dict[str, int]:
     """The convergence criterion's two halves (`qlearning.convergence`) and the trial after which both hold, as
     reports store them. A run's last trial always meets the effort half (its running median is the final value), so
-    a `converged_trial` equal to the trials run means the run did not show convergence (`convergence_line`)."""
+    a `converged_trial` equal to the trials run means the run did not show convergence (`convergence_line`):
+    `converged` says so for a script reading the report."""
     greedy_from, effort_from = convergence(greedy_history, efforts)
-    return {"converged_trial": max(greedy_from, effort_from), "greedy_settled_trial": greedy_from,
+    both = max(greedy_from, effort_from)
+    return {"converged_trial": both, "converged": both < len(efforts), "greedy_settled_trial": greedy_from,
             "effort_settled_trial": effort_from}
 
 

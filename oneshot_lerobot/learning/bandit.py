@@ -9,8 +9,8 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
   a far one.
 - `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
   (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
-- `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more).
-  While every trial fell short (or overshot) it steps beyond the tried range (to the side with more untried arms
+- `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more,
+  a scoop moved up less: `expected_order`, until two tried arms give the data's slope). While every trial fell short (or overshot) it steps beyond the tried range (to the side with more untried arms
   where every tried arm delivered the same, e.g. nothing); once the goal is bracketed, an
   isotonic fit of delivered grams against the arm (scikit-learn; rising or falling as a line through the data says)
   picks the untried arm inside the bracket predicted nearest the goal, and it replays an arm that met the goal; a
@@ -69,6 +69,16 @@ def arm_label(value: float, axis: str) -> str:
     return f"{1000 * value:+.1f} mm"
 
 
+def expected_order(skill: str, axis: str, direction: str) -> float:
+    """What the robot knows before any trial about which way along its arms delivers more (the model bandit's order
+    until two arms have been tried): +1 where an arm further out along the coached direction delivers more, -1 where
+    less. A scoop moved down digs deeper and carries more, moved up carries less; every other input (a pour tilted
+    further pours more) starts at +1 and lets the data say."""
+    if skill == "scoop" and axis == "z":
+        return -direction_sign(axis, direction)
+    return 1.0
+
+
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
     """The arms (offsets, m or rad) along `axis` in `direction`."""
     sign = direction_sign(axis, direction)
@@ -115,7 +125,7 @@ class CoachBandit:
     """The bandit over `arms` for `goal_kg` (see the module doc). `choose(t)`, then `update(record)`."""
 
     def __init__(self, arms: tuple[float, ...], goal_kg: float, method: str = "epsilon",
-                 settings: BanditSettings | None = None, seed: int = 0) -> None:
+                 settings: BanditSettings | None = None, seed: int = 0, order: float = 1.0) -> None:
         if method not in METHODS:
             raise CoachingError(f"--method {method!r}: choose one of {', '.join(METHODS)}")
         if not goal_kg > 0:
@@ -125,6 +135,7 @@ class CoachBandit:
         self.method = method
         self.settings = settings or BanditSettings()
         self.rng = np.random.default_rng(seed)
+        self.prior_order = 1.0 if order >= 0 else -1.0  # `expected_order`: the model's order before two arms are tried
         self.counts = np.zeros(len(self.arms), dtype=int)
         self.sums = np.zeros(len(self.arms))
         self.records: list[CoachTrial] = []
@@ -227,12 +238,12 @@ class CoachBandit:
 
     def _order(self) -> float:
         """+1 where an arm further along the coached direction (a higher index: arms go outwards from the
-        demonstrated pose) delivers more (the default: more tilt pours more, a deeper scoop carries more), -1 where
-        the data say less (e.g. a scoop coached up)."""
+        demonstrated pose) delivers more, -1 where less: the slope of the data once two arms were tried, before that
+        the prior (`expected_order`: more tilt pours more, a scoop moved up carries less)."""
         x = np.array([r.arm for r in self.records], dtype=float)
         y = np.array([r.delivered_kg for r in self.records])
         if len(set(x.tolist())) < 2:
-            return 1.0
+            return self.prior_order
         slope = float(np.polyfit(x, y, 1)[0])
         return 1.0 if slope >= 0 else -1.0
 
@@ -245,14 +256,15 @@ class CoachBandit:
 
     def to_json(self) -> dict:
         return {"format": BANDIT_FORMAT, "method": self.method, "arms": list(self.arms), "goal_kg": self.goal_kg,
+                "prior_order": self.prior_order,
                 "settings": self.settings.to_json(), "counts": self.counts.tolist(), "values": self.values.tolist(),
                 "greedy": self.greedy(), "records": [r.to_json() for r in self.records]}
 
 
 def replay(arms, goal_kg: float, method: str, settings: BanditSettings, seed: int,
-           records: list[CoachTrial]) -> CoachBandit:
+           records: list[CoachTrial], order: float = 1.0) -> CoachBandit:
     """The bandit after `records`, rebuilt from them alone (the same values as the online run)."""
-    bandit = CoachBandit(tuple(arms), goal_kg, method, settings, seed)
+    bandit = CoachBandit(tuple(arms), goal_kg, method, settings, seed, order)
     for record in records:
         bandit.update(record)
     return bandit

@@ -198,9 +198,11 @@ def test_a_branched_trial_replays_exactly_from_the_run_s_first_trial(coached, tm
     assert branched["masses_g"]["transferred_g"]["difference"] == 0.0
 
 
-def _report(deliveries: dict[int, float], goal_g: float = 25.0, reached: bool = False) -> dict:
+def _report(deliveries: dict[int, float], goal_g: float = 25.0, reached: bool = False, *, n_arms: int = 13,
+            skill: str = "unscoop", axis: str = "pitch", direction: str = "down") -> dict:
     trials = [{"arm": arm, "delivered_kg": g / 1000, "reached": reached} for arm, g in deliveries.items()]
-    return {"per_trial": trials, "input": {"goal_g": goal_g, "axis": "pitch"}, "tolerance_g": 5.0}
+    return {"per_trial": trials, "arms": [0.1 * k for k in range(n_arms)], "tolerance_g": 5.0,
+            "input": {"goal_g": goal_g, "skill": skill, "axis": axis, "direction": direction}}
 
 
 def test_an_unmet_goal_says_whether_the_input_fell_short_went_over_or_steps_over_it(coached):
@@ -208,7 +210,15 @@ def test_an_unmet_goal_says_whether_the_input_fell_short_went_over_or_steps_over
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
 
     assert unmet_goal_advice(_report({0: 0.0, 1: 24.0}, reached=True)) is None
-    assert "fell short (the most: 12.0 g, arm 2)" in unmet_goal_advice(_report({0: 0.0, 2: 12.0}))
+    short = unmet_goal_advice(_report({0: 0.0, 2: 12.0}))
+    assert "fell short (the most: 12.0 g, arm 2), and the arms that would deliver more (arms 3-12)" in short
+    assert "carries more" in unmet_goal_advice(_report({10: 0.0, 12: 12.0}))  # the last arm tried: another input
+    # make demo's scoop on z up before the model knew up carries less: it stepped from 10.5 to 13 mm up, and the
+    # arms nearer the demonstrated depth, which carry more, were never tried
+    up = unmet_goal_advice(_report({20: 28.5, 25: 0.0}, 100.0, n_arms=40, skill="scoop", axis="z", direction="up"))
+    assert "(arms 0-19) are untried: more --trials" in up and "--direction down" not in up
+    one = unmet_goal_advice(_report({20: 28.5}, 100.0, n_arms=40, skill="scoop", axis="z", direction="up"))
+    assert "(arms 0-19) are untried" in one  # one arm tried: the robot's prior says which side carries more
     assert "every tried arm delivered more (the least: 60.0 g, arm 0)" in unmet_goal_advice(_report({0: 60.0, 3: 90.0}))
     steps_over = unmet_goal_advice(_report({0: 0.0, 1: 4.0, 2: 111.0}))  # the twin's pour: nothing, then all
     assert "neighbouring arms step over it (4.0 g at arm 1, 111.0 g at arm 2)" in steps_over
@@ -337,3 +347,34 @@ def test_the_coach_changes_the_input_between_trials_in_the_dialogue(policy, suit
     assert LeRobotDataset("local/oneshot_coach", root=earlier / "rollouts").meta.total_episodes == 1
     assert LeRobotDataset("local/oneshot_coach", root=out / ROLLOUTS_DIR).meta.total_episodes == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p2"]
+
+
+def test_a_branched_arm_tried_before_is_not_simulated_again(policy, suite, coached, tmp_path):
+    """The twin is deterministic and a branched trial is a function of its branch and its arm (test_trials: a branch
+    reproduces the unbranched run bit for bit), so an arm played again on the same branch reuses the first run's
+    trial instead of simulating it again: the same record, the same episode in the dataset, no wall time."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from oneshot_lerobot.evaluation.coaching import CoachInput, coach
+    from oneshot_lerobot.evaluation.suite import load_suite
+    from oneshot_lerobot.learning.bandit import BanditSettings
+
+    # the goal the model bandit's first arm (the middle one) delivered in the fixture's run, and no exploration: it
+    # meets the goal at trial 0 and plays that arm again at trials 1 (branched: simulated) and 2 (the same again)
+    first = json.loads((coached / "coach_report.json").read_text())["per_trial"][0]
+    goal_kg = max(first["delivered_kg"], 0.001)
+    greedy = BanditSettings(epsilon0=0.0, epsilon_min=0.0)
+    result = coach(policy, tmp_path / "again", CoachInput(goal_kg, "unscoop", "pitch", "down"), trials=3,
+                   method="model", settings=greedy, suite=load_suite(suite), progress=False)
+    rows = result.report["per_trial"]
+    assert [r["arm"] for r in rows] == [first["arm"]] * 3
+    assert [r["branched"] for r in rows] == [False, True, True]
+    assert rows[1]["same_as_trial"] is None and rows[1]["wall_s"] > 0  # the branch's first run of the arm
+    assert rows[2]["same_as_trial"] == 1 and rows[2]["wall_s"] == 0.0
+    for key in ("delivered_kg", "truth_delivered_kg", "truth_spilled_kg", "steps", "first_step"):
+        assert rows[2][key] == rows[1][key], key
+    assert rows[1]["delivered_kg"] == rows[0]["delivered_kg"]  # the branch's run is the capture trial's own
+    ds = LeRobotDataset("local/oneshot_coach", root=tmp_path / "again" / "coach" / "rollouts")
+    assert ds.meta.total_episodes == 3
+    lengths = [ds.meta.episodes[i]["length"] for i in range(3)]
+    assert lengths[2] == lengths[1]

@@ -78,6 +78,8 @@ def test_the_convergence_line_says_a_run_that_converged_only_at_its_last_trial_d
     assert line.startswith("not converged within 5 trials") and "unchanged from trial 3" in line
     r = tuned.report
     assert r["converged_trial"] == max(r["greedy_settled_trial"], r["effort_settled_trial"])
+    assert r["converged"] == (r["converged_trial"] < r["trials"])  # what the line says, for a script
+    assert r["converged"] != convergence_line(r).startswith("not converged")
     assert any(convergence_line(r) in line for line in tuned.lines())
 
 

@@ -174,3 +174,31 @@ def test_the_model_meets_a_goal_on_arms_that_go_the_negative_way(seed):
         truths.append(_deeper_scoop(arms[arm]))
     assert abs(_deeper_scoop(arms[bandit.greedy()]) - 0.100) <= BanditSettings().tolerance_kg
     assert converged_trial(bandit.records, truths, 0.100, greedy) is not None
+
+
+def test_expected_order_knows_a_scoop_moved_up_carries_less():
+    from oneshot_lerobot.learning.bandit import expected_order
+
+    assert expected_order("scoop", "z", "up") == -1.0 and expected_order("scoop", "z", "down") == 1.0
+    assert expected_order("unscoop", "pitch", "down") == 1.0  # a pour tilted further pours more
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_after_one_short_trial_on_scoop_z_up_the_model_steps_back_towards_the_demonstrated_depth(seed):
+    """Moved up, a scoop carries less: when the first (middle) arm fell short, the next is nearer the demonstrated
+    pose (a lower index). With no prior it stepped further up, where the scoop carries even less (`make demo`'s
+    coaching: 10.5 mm up delivered 28.5 g of a 100 g goal, then 13 mm up 0 g)."""
+    from oneshot_lerobot.learning.bandit import expected_order
+
+    arms = coach_arms("z", "up")
+    middle = len(arms) // 2
+    goal = 0.030
+    assert _granular_fill(arms[middle]) < goal - BanditSettings().tolerance_kg
+    chosen = {}
+    for order in (expected_order("scoop", "z", "up"), 1.0):
+        bandit = CoachBandit(arms, goal, "model", seed=seed, order=order)
+        first = bandit.choose(0)
+        bandit.update(CoachTrial(0, first, _granular_fill(arms[first])))
+        chosen[order] = (first, bandit.choose(1))
+    assert chosen[-1.0][0] == middle and chosen[-1.0][1] < middle
+    assert chosen[1.0][1] > middle  # the same bandit without the prior goes the wrong way
