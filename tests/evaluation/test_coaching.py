@@ -86,6 +86,10 @@ def test_the_offline_rebuild_gives_the_online_values(coached):
     assert proc.returncode == 0 and f"greedy arm {report['greedy_arm']} ({report['greedy_value']:+.2f} rad)" in proc.stdout
     not_coaching = _run("coach", "--offline", "--rollouts", str(coached / "qtables"))
     assert not_coaching.returncode == 2 and len(not_coaching.stderr.strip().splitlines()) == 1
+    writes_nothing = _run("coach", "--offline", "--rollouts", str(coached / "coach" / "rollouts"), "--out",
+                          str(coached.parent / "rebuilt"))  # it prints the values: an --out would stay empty
+    assert writes_nothing.returncode == 2 and "drop --out" in writes_nothing.stderr
+    assert not (coached.parent / "rebuilt").exists()
 
 
 def test_a_full_trial_is_the_branched_run_s_first_trial(policy, suite, coached, tmp_path):
@@ -152,6 +156,9 @@ def test_eval_at_a_goal_uses_the_coached_answer_and_refuses_goals_outside_the_co
     proc = _run("eval", "--policy", str(coached), "--out", str(tmp_path / "eval"), "--goal-g", "50")
     assert proc.returncode == 2 and "outside the coached range 8-8 g" in proc.stderr, proc.stderr
     assert not (tmp_path / "eval").exists() and not (tmp_path / "eval-policy-50g").exists()
+    negative = _run("eval", "--policy", str(coached), "--out", str(tmp_path / "eval"), "--goal-g", "-5")
+    assert negative.returncode == 2 and "the goal must be more than 0 g" in negative.stderr, negative.stderr
+    assert not (tmp_path / "eval").exists()
 
 
 def test_ctrl_c_during_coaching_leaves_the_policy_untouched_and_nothing_at_out(policy, suite, tmp_path):
