@@ -168,8 +168,8 @@ def _explain(exc: BaseException, repo: str, repo_type: str | None, revision: str
     if isinstance(exc, hf.RevisionNotFoundError):
         return f"{what} has no revision {revision or 'main'!r} (a branch, a tag or a commit sha): check --revision"
     if isinstance(exc, hf.RepositoryNotFoundError):
-        return (f"no {what} on {endpoint()} that this token may read: check the id (and, for `oneshot pull`, --repo-type); a private repo "
-                "needs a token (HF_TOKEN or `hf auth login`)")
+        return (f"no {what} on {endpoint()} that this token may read: check the id (and, for `oneshot pull`, "
+                "--repo-type); a private repo needs a token (HF_TOKEN or `hf auth login`)")
     if isinstance(exc, hf.EntryNotFoundError):
         return f"a file of {what} is missing on the hub ({str(exc).splitlines()[0]})"
     if isinstance(exc, hf.HfHubHTTPError) and exc.response is not None:

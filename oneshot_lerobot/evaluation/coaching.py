@@ -51,6 +51,7 @@ from ..learning.bandit import (
     arm_label,
     coach_arms,
     converged_trial,
+    delivery_order,
     direction_sign,
     expected_order,
     replay,
@@ -92,11 +93,9 @@ def _untried_towards_goal(report: dict[str, Any], means: dict[int, float], *, mo
     """The untried arms beyond the tried ones on the side that delivers more (`more`) or less: that side from the
     tried arms' slope where two were tried, else from `expected_order`."""
     arms = sorted(means)
-    if len(arms) > 1:
-        order = 1.0 if np.polyfit(arms, [means[a] for a in arms], 1)[0] >= 0 else -1.0
-    else:
-        c = report["input"]
-        order = expected_order(c.get("skill", ""), c.get("axis", ""), c.get("direction", ""))
+    c = report["input"]
+    prior = expected_order(c.get("skill", ""), c.get("axis", ""), c.get("direction", ""))
+    order = delivery_order(arms, [means[a] for a in arms], prior)
     outwards = (order > 0) == more  # towards higher arm indices
     n = len(report.get("arms") or [])
     return list(range(max(arms) + 1, n)) if outwards else list(range(0, min(arms)))

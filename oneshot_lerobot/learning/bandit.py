@@ -10,8 +10,9 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
 - `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
   (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
 - `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more,
-  a scoop moved up less: `expected_order`, until two tried arms give the data's slope). While every trial fell short (or overshot) it steps beyond the tried range (to the side with more untried arms
-  where every tried arm delivered the same, e.g. nothing); once the goal is bracketed, an
+  a scoop moved up less: `expected_order`, until two tried arms give the data's slope). While every trial fell
+  short (or overshot) it steps beyond the tried range (to the side with more untried arms where every tried arm
+  delivered the same, e.g. nothing); once the goal is bracketed, an
   isotonic fit of delivered grams against the arm (scikit-learn; rising or falling as a line through the data says)
   picks the untried arm inside the bracket predicted nearest the goal, and it replays an arm that met the goal; a
   random neighbour with the decaying epsilon. Its answer is the tried arm whose deliveries came nearest the goal;
@@ -77,6 +78,17 @@ def expected_order(skill: str, axis: str, direction: str) -> float:
     if skill == "scoop" and axis == "z":
         return -direction_sign(axis, direction)
     return 1.0
+
+
+def delivery_order(arm_indices, delivered_kg, prior: float) -> float:
+    """+1 where a higher arm index delivers more, -1 where less: the sign of a line's slope through the deliveries
+    once two arms were tried, `prior` (`expected_order`) before. One rule for the model bandit's steps and for the
+    unmet-goal warning's "the arms that would deliver more are untried"."""
+    x = np.asarray(arm_indices, dtype=float)
+    if len(set(x.tolist())) < 2:
+        return 1.0 if prior >= 0 else -1.0
+    slope = float(np.polyfit(x, np.asarray(delivered_kg, dtype=float), 1)[0])
+    return 1.0 if slope >= 0 else -1.0
 
 
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
@@ -240,12 +252,7 @@ class CoachBandit:
         """+1 where an arm further along the coached direction (a higher index: arms go outwards from the
         demonstrated pose) delivers more, -1 where less: the slope of the data once two arms were tried, before that
         the prior (`expected_order`: more tilt pours more, a scoop moved up carries less)."""
-        x = np.array([r.arm for r in self.records], dtype=float)
-        y = np.array([r.delivered_kg for r in self.records])
-        if len(set(x.tolist())) < 2:
-            return self.prior_order
-        slope = float(np.polyfit(x, y, 1)[0])
-        return 1.0 if slope >= 0 else -1.0
+        return delivery_order([r.arm for r in self.records], [r.delivered_kg for r in self.records], self.prior_order)
 
     def update(self, record: CoachTrial) -> float:
         reward = self.settings.reward(record.delivered_kg, self.goal_kg)
