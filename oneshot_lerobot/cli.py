@@ -32,7 +32,7 @@ OFFLINE_VERBS = ("record", "inspect", "convert", "learn", "eval", "self-eval", "
 # repo is fetched into the hub cache before the verb goes offline (hub.resolve_repo).
 REPO_ARGS = {"eval": ("policy", "policy"), "learn": ("dataset", "dataset"), "self-eval": ("policy", "policy"),
              "coach": ("policy", "policy"), "replay": ("dataset", "dataset")}
-COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials")
+COACH_SCRIPT_KEYS = ("goal_g", "skill", "axis", "direction", "trials", "method", "seed", "full_trials", "pour")
 
 
 def _xy(text: str) -> tuple[float, float]:
@@ -342,7 +342,7 @@ def _interactive_input(policy: str) -> tuple[float, str, str]:
 
 
 COACH_SCRIPT_TYPES = {"goal_g": (int, float), "skill": str, "axis": str, "direction": str, "trials": int,
-                      "method": str, "seed": int, "full_trials": bool}  # what each key of a coach script holds
+                      "method": str, "seed": int, "full_trials": bool, "pour": str}  # what each key of a coach script holds
 COACH_SCRIPT_WORDS = {(int, float): "a number", str: "a word", int: "a whole number", bool: "true or false"}
 
 
@@ -388,7 +388,7 @@ def cmd_coach(args: argparse.Namespace) -> int:
     if not args.policy or not args.out:
         raise UserError("--policy and --out are required (the policy folder to coach and the new folder)")
     settings = {"skill": args.skill, "axis": args.axis, "direction": args.direction, "trials": args.trials,
-                "method": args.method, "seed": args.seed, "full_trials": args.full_trials}
+                "method": args.method, "seed": args.seed, "full_trials": args.full_trials, "pour": args.pour}
     if args.coach:
         script = _scripted_input(args.coach)
         settings.update({k: v for k, v in script.items() if k != "goal_g"})
@@ -410,7 +410,8 @@ def cmd_coach(args: argparse.Namespace) -> int:
 
     suite = load_suite(find(args.suite, SUITES))
     run = dict(trials=int(settings["trials"]), method=str(settings["method"]), seed=int(settings["seed"]),
-               full_trials=bool(settings["full_trials"]), runner=runner, suite=suite, progress=not args.quiet)
+               full_trials=bool(settings["full_trials"]), runner=runner, suite=suite, progress=not args.quiet,
+               pour=str(settings["pour"]))
     if args.interactive:
         return _coach_interactively(args.policy, Path(args.out), request, run, overwrite=args.overwrite)
     result = coach(args.policy, Path(args.out), request, overwrite=args.overwrite, **run)
@@ -871,7 +872,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_self_eval)
 
     from .evaluation.coaching import DEFAULT_COACH_TRIALS
-    from .learning.bandit import AXIS_DIRECTIONS, METHODS
+    from .learning.bandit import AXIS_DIRECTIONS, METHODS, POURS
 
     p = sub.add_parser("coach", help="coach a skill to a goal quantity: a person's input, a bandit on twin trials",
                        description="Coaching (paper section IV-B): the person gives a goal (grams to transfer) and a "
@@ -883,10 +884,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    "qtables/coach_<skill>_<axis>.{npz,json}, coach/rollouts (a LeRobot dataset, one "
                                    "episode per trial), coach/rewards.png (expected reward per arm), "
                                    "coach/delivered.png, coach_report.json and coach_answers.json (coach the result "
-                                   "at more goals; `oneshot eval --goal-g` interpolates between them). On the twin "
-                                   "the pour (unscoop, pitch) delivers all the scoop carries or nothing: coach a goal "
-                                   "below or above that on the scoop's depth (--skill scoop --axis z --direction "
-                                   "up|down).")
+                                   "at more goals; `oneshot eval --goal-g` interpolates between them). The pour is "
+                                   "metered (--pour metered, the default): held near level, the scoop is flicked and "
+                                   "weighed still after each flick until the F/T says the goal has left, so it "
+                                   "delivers any goal up to what the scoop carries; coach a goal above that on the "
+                                   "scoop's depth (--skill scoop --axis z --direction down). With --pour open the "
+                                   "pour delivers all the scoop carries or nothing at the coached tilt.")
     p.add_argument("--policy", default=None, help="policy folder to coach (e.g. the self-evaluated one)")
     p.add_argument("--out", default=None, help="new policy folder for the coached policy")
     p.add_argument("--goal-g", type=float, default=None, help="grams to transfer (e.g. 25)")
@@ -902,6 +905,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seeds exploration and the trials' episodes (default 0)")
     p.add_argument("--full-trials", action="store_true",
                    help="every trial a full episode on its own bed (default: branch from one saved state)")
+    p.add_argument("--pour", choices=POURS, default="metered",
+                   help="metered: the pour flicks out the goal, weighing with the F/T after each flick (default); "
+                        "open: it pours whatever leaves at the coached tilt (the paper's open-loop unscoop)")
     p.add_argument("--interactive", action="store_true",
                    help="the paper's dialogue in the terminal: the robot asks for the goal, axis and direction")
     p.add_argument("--coach", default=None, metavar="FILE",

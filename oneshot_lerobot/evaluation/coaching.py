@@ -44,6 +44,7 @@ from ..constants import COACH_META_FILE
 from ..learning.bandit import (
     BANDIT_FORMAT,
     CONVERGED_RUN,
+    POURS,
     BanditSettings,
     CoachBandit,
     CoachingError,
@@ -70,6 +71,7 @@ COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and
 PACKING_FRACTION = 0.6  # of steel balls poured into a box: what a container holds at most
 STEEL_DENSITY = 7850.0  # kg/m^3
 GOAL_MATCH_KG = 1e-9  # two goals this close are the same goal
+POUR_SKILL, POUR_GOAL = "unscoop", "pour_goal"  # the pouring skill and its metered pour's goal (`skills.spec`)
 ANSWER_RULE = {  # how the coached arm follows from the table (`CoachBandit.greedy`), stored with it
     "epsilon": "the tried arm of the highest value (first of a tie); an untried arm's 0 only steers the search",
     "model": "the tried arm whose mean F/T-delivered quantity came nearest the goal; the fit only steers the search"}
@@ -223,17 +225,35 @@ def coach_seed(seed: int) -> int:
     return COACH_SEED_BASE + 10_000 * seed
 
 
+def pour_skill_indices(sequence) -> list[int]:
+    """The skills of the sequence that pour (the unscoop): what a metered pour's goal is set on."""
+    return [i for i, spec in enumerate(sequence.skills) if spec.skill == POUR_SKILL]
+
+
+def metered_tunables(sequence, goal_kg: float | None) -> dict[str, dict[str, float]]:
+    """The tunables that make the pour metered to `goal_kg` (`unscoop.pour_goal`); {} for an open pour (None) or a
+    sequence that does not pour."""
+    if goal_kg is None or not pour_skill_indices(sequence):
+        return {}
+    return {POUR_SKILL: {POUR_GOAL: goal_kg}}
+
+
 def trial_job(folder: Path, twin, suite: EvalSuite, sequence, index: int, parameter: str, arm_value: float,
-              seed: int, *, branch: bytes | None = None, capture: bool = False, trace: bool = True):
+              seed: int, *, branch: bytes | None = None, capture: bool = False, trace: bool = True,
+              pour_goal_kg: float | None = None):
     """One coaching trial: the whole sequence on episode `seed`'s bed with skill `index`'s `parameter` at
-    `arm_value`, branched from `branch` (the twin saved at that skill's start) or saving it (`capture`)."""
+    `arm_value`, branched from `branch` (the twin saved at that skill's start) or saving it (`capture`); with
+    `pour_goal_kg` the pour is metered to it."""
     from .trials import TrialJob
 
+    tunables = metered_tunables(sequence, pour_goal_kg)
+    if arm_value:
+        name = sequence.skills[index].skill
+        tunables[name] = {**tunables.get(name, {}), parameter: arm_value}
     return TrialJob(str(folder), twin, seed=seed, n_balls=suite.ball_count_for(seed),
                     container_shift_m=suite.container_shift_m, max_steps=suite.max_episode_steps, trace=trace,
                     start_skill=index if branch is not None else None, branch=branch,
-                    capture_at=index if capture else None, stop_skill=len(sequence) - 1,
-                    tunables={sequence.skills[index].skill: {parameter: arm_value}} if arm_value else {})
+                    capture_at=index if capture else None, stop_skill=len(sequence) - 1, tunables=tunables)
 
 
 def delivered_kg(result) -> float:
@@ -246,12 +266,13 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
           method: str = "epsilon", seed: int = 0, full_trials: bool = False, suite: EvalSuite | None = None,
           runner: RunnerConfig | None = None, settings: BanditSettings | None = None, overwrite: bool = False,
           progress: bool = True, between_trials=None, earlier: tuple[Path, ...] = (),
-          publish_as: Path | None = None) -> CoachResult:
+          publish_as: Path | None = None, pour: str = "metered") -> CoachResult:
     """Coach `policy` into `out` (see the module doc). `between_trials(bandit, row, trials_left)` is called after
     each trial; it may return a CoachInput of the same goal and skill with another axis or direction (a person at the
     robot changing the input): the run ends after that trial with its answer, and the result's `next_input` says
     what to run next. `earlier`: the folders of this coaching's earlier inputs (kept under EARLIER_DIR);
-    `publish_as`: where `out` will be moved once the coaching is over (the tables' dataset paths), default `out`."""
+    `publish_as`: where `out` will be moved once the coaching is over (the tables' dataset paths), default `out`.
+    `pour`: "metered" (the pour flicks out the goal by the F/T, in the trials and in the coached policy) or "open"."""
     from ..skills.spec import coach_parameter
     from .evaluator import nominal_twin
     from .trials import run_trials
@@ -265,6 +286,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     publish_as = Path(publish_as or out)
     sequence = pf.read_skill_sequence(folder)
     index = check_input(folder, sequence, request, trials)
+    if pour not in POURS:
+        raise CoachingError(f"--pour {pour!r}: one of {', '.join(POURS)}")
+    pour_goal = request.goal_kg if pour == "metered" else None
     settings = settings or BanditSettings()
     arms = coach_arms(request.axis, request.direction)
     bandit = CoachBandit(arms, request.goal_kg, method, settings, seed,
@@ -277,7 +301,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
 
     def job(t: int, arm_value: float, branch: bytes | None = None, capture: bool = False):
         return trial_job(folder, twin, suite, sequence, index, parameter, arm_value,
-                         episode + t if full_trials else episode, branch=branch, capture=capture)
+                         episode + t if full_trials else episode, branch=branch, capture=capture,
+                         pour_goal_kg=pour_goal)
 
     from tqdm import tqdm
 
@@ -342,8 +367,14 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
 
     greedy = bandit.greedy()
     tuned_value = bandit.arms[greedy]
-    spec = sequence.skills[index].with_tunable(parameter, tuned_value)
-    tuned = sequence.replace_skill(index, spec)
+    tuned = sequence
+    for i in pour_skill_indices(sequence):  # the coached policy meters its pour to the goal too (or pours open)
+        poured = sequence.skills[i]
+        poured = (poured.with_tunable(POUR_GOAL, pour_goal) if pour_goal is not None
+                  else poured.without_tunable(POUR_GOAL))
+        tuned = tuned.replace_skill(i, poured)
+    spec = tuned.skills[index].with_tunable(parameter, tuned_value)
+    tuned = tuned.replace_skill(index, spec)
     name = f"coach_{request.skill}_{request.axis}"
     previous = [json.loads((Path(e) / pf.COACH_REPORT_FILE).read_text()) for e in earlier]  # read once
     # the policy the person coached: for a later input of the same coaching, the one its first input started from
@@ -351,6 +382,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     report = {
         "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin, "out": str(publish_as),
         "input": request.to_json(), "method": method, "trials": trials, "full_trials": full_trials, "seed": seed,
+        "pour": pour,
         "skill_index": index, "parameter": parameter, "unit": spec.tunable(parameter).unit, "arms": list(arms),
         "settings": settings.to_json(), "tolerance_g": 1000 * settings.tolerance_kg,
         "greedy_arm": greedy, "greedy_value": tuned_value,
@@ -461,8 +493,14 @@ def apply_goal(folder: str | Path, goal_kg: float) -> dict[tuple[int, str], floa
 
 def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrite: bool = False) -> Path:
     """A copy of the coached policy in `folder` at `out` whose coached parameters deliver `goal_kg` (interpolated
-    between its coached goals): what `oneshot eval --goal-g` evaluates."""
-    return policy_with(folder, apply_goal(folder, goal_kg), out, overwrite=overwrite)
+    between its coached goals), its pour metered to `goal_kg` where the coached policy meters: what `oneshot eval
+    --goal-g` evaluates."""
+    values = apply_goal(folder, goal_kg)
+    sequence = pf.read_skill_sequence(pf.resolve_policy_folder(folder))
+    for i in pour_skill_indices(sequence):
+        if POUR_GOAL in sequence.skills[i].tunables:
+            values[(i, POUR_GOAL)] = goal_kg
+    return policy_with(folder, values, out, overwrite=overwrite)
 
 
 def policy_with(folder: str | Path, values: dict[tuple[int, str], float], out: str | Path, *,

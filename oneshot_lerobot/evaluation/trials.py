@@ -39,7 +39,7 @@ from ..constants import CAMERA, CONTROL_RATE
 from ..errors import OneShotError
 from ..parallel import RunnerConfig, run_jobs
 
-DEFAULT_TRIAL_STEPS = 600  # 20 s at 30 Hz, the default suite's limit
+DEFAULT_TRIAL_STEPS = 900  # 30 s at 30 Hz, the default suite's limit
 TRIAL_STATE_FORMAT = "oneshot-lerobot trial state v1"
 
 

@@ -31,6 +31,8 @@ import numpy as np
 from ..errors import OneShotError
 from ..skills.spec import COACH_AXES, COACH_ROTATIONS
 
+POURS = ("metered", "open")  # how a coached policy pours: metered, flicking out the goal and weighing with the F/T
+# after each flick (`unscoop.pour_goal`); open, everything that leaves at the coached tilt (the paper's unscoop)
 METHODS = ("epsilon", "model")
 ROTATION_ARMS = tuple(round(0.2 + 0.1 * k, 3) for k in range(13))  # rad: 0.2 .. 1.4 (a pour's whole tilt is ~1.35)
 # m: 0.5 .. 20 mm in 0.5 mm steps. The scoop's fill is steep in its depth (about 13 g per mm near the

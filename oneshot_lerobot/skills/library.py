@@ -41,7 +41,7 @@ from .poses import sample, smooth_trajectory
 from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
-WEIGH_BEFORE, TILT, HOLD, RETURN = "weigh_before", "tilt", "hold", "return"  # the unscoop's phases
+WEIGH_BEFORE, TILT, HOLD, METER, RETURN = "weigh_before", "tilt", "hold", "meter", "return"  # the unscoop's phases
 GOAL, TIMEOUT = "goal", "timeout"
 
 
@@ -89,6 +89,27 @@ class SkillGains:
     POUR_STALL_MASS: float = 0.002  # kg (half a ball)
     POUR_WEIGH_TIME: float = 0.5  # s the tool is held still before and after the pour so the F/T reads its payload
     POUR_WEIGH_TIMEOUT: float = 1.5  # s at most spent waiting for each of those still reads
+    # The metered pour (`unscoop.pour_goal`): steel balls leave an open-front scoop all at once once its floor
+    # passes level, but a short flick nose down and back, at a tilt just short of that, sends off only the balls
+    # nearest the lip (on the twin 0-3 balls a flick of 0.05-0.1 rad, 10-45 g one of 0.15 rad)
+    METER_LIP_ELEVATION: float = 0.06  # rad: a metered pour tilts no further than this, the floor's open front still
+    # above its back (the twin: at 0.08 rad nothing leaves a still scoop, at 0.03 the heap above the walls does)
+    METER_FLICK_PITCH: float = 0.04  # rad, the first flick's amplitude (nose down, about the tool's y axis)
+    METER_FLICK_MIN: float = 0.03  # rad: the smallest flick, used once a flick sent off more than was left to go
+    METER_FLICK_MAX: float = 0.25  # rad: flicks that send nothing off grow up to this
+    METER_FLICK_GROWTH: float = 1.3  # a flick that sent off less than METER_GROW_SHARE of what is left to go (or
+    # less than half a ball, POUR_STALL_MASS) grows by this; one that sent off more than is left to go shrinks by it
+    METER_GROW_SHARE: float = 0.25
+    METER_NEAR: float = 0.02  # kg (5 balls) still to go, within which the flicks start again from METER_FLICK_MIN
+    METER_NEAR_GROWTH: float = 1.15  # and grow by this only after a flick that sent nothing
+    METER_ROLL: float = 0.0  # rad about the tool's x while metering
+    METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
+    METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
+    METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
+    METER_READ_TIME: float = 0.25  # s the scoop is held still after a flick before the F/T is read
+    METER_STOP_SHORT: float = 0.004  # kg: the pour ends once the F/T says no more than this is left to go: less
+    # than one ball (4.1 g), so the last flick never has to send off a fraction of one
+    METER_TIMEOUT: float = 12.0  # s of flicking at most: then the pour ends with what it delivered
     CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact
     GUARD_FORCE: float = 4.0  # N of contact that stops a guarded move
     GUARD_SPEED: float = 0.03  # m/s a guarded or contact move keeps going at after its path ended
@@ -489,7 +510,16 @@ class Scoop(Skill):
 class Unscoop(Skill):
     """Weigh the payload still, tilt the scoop over the goal container as demonstrated (slower, lower), hold the tilt
     until the F/T says the scoop is empty (s*: empty) or the payload stopped falling (a coached partial pour), come
-    back as demonstrated and weigh again: the F/T's delivered quantity is the difference of the two still reads."""
+    back as demonstrated and weigh again: the F/T's delivered quantity is the difference of the two still reads.
+
+    A metered pour (tunable `pour_goal` > 0, set by coaching) delivers a chosen mass. Steel balls leave an open-front
+    scoop all at once once its floor passes level, so a tilt alone cannot stop part way. It tilts only until the
+    floor's front is METER_LIP_ELEVATION above level, and then flicks: a short turn nose down and back sends off
+    only the balls nearest the lip. After each flick the scoop is held still and weighed (the F/T, as before the
+    pour). A flick that sent little grows, one that sent more than was left to go shrinks, and within METER_NEAR
+    of the goal the flicks start again from the gentlest. The pour ends once the goal has left to within
+    METER_STOP_SHORT, the scoop is empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
+    keeping the rest, and is weighed."""
 
     name = "unscoop"
     kind = FORCE
@@ -559,6 +589,16 @@ class Unscoop(Skill):
         self.before_mass: float | None = None  # the F/T payload held still before the pour
         self.after_mass: float | None = None  # ... and after orienting back
         self.still_mass: float | None = None  # the payload while the tilt was last held
+        self.goal_mass = float(self.spec.tunables.get("pour_goal", 0.0))  # kg, > 0: a metered pour
+        self.metered = False  # the metered pour's F/T says the goal has left
+        self.flicks = 0
+        self.flick_log: list[tuple[float, float]] = []  # (amplitude rad, kg the F/T said it sent off) per flick
+        self.flick_amplitude = ctx.gains.METER_FLICK_PITCH
+        self.near = False  # within METER_NEAR of the goal
+        self.extra_tilt = 0.0  # rad nose down beyond METER_LIP_ELEVATION, where the largest flicks sent nothing
+        self._flick_left = 0  # control steps of the current flick still to command
+        self._meter_t = 0.0
+        self._last_read: float | None = None  # kg, the payload read still after the last flick
 
     def progress(self, ctx, state) -> float:
         return self.u
@@ -585,16 +625,94 @@ class Unscoop(Skill):
                 self.phase, self.phase_t = TILT, 0.0
         elif self.phase == TILT:
             self.u = min(self.u + rate, float(self.peak))
-            if self.u >= self.peak:
-                self.phase, self.phase_t = HOLD, 0.0
+            if self.goal_mass > 0 and self._lip_elevation(self.u) <= g.METER_LIP_ELEVATION:
+                self.phase, self.phase_t = METER, 0.0  # a metered pour tilts only to where the floor is near level
+            elif self.u >= self.peak:
+                self.phase, self.phase_t = (METER if self.goal_mass > 0 else HOLD), 0.0
+        elif self.phase == METER:  # flick, hold still, weigh: until the goal has left
+            self._meter(ctx, mass)
+            if self.phase == METER:
+                return self._hold_step(ctx, state)
         elif self.phase == HOLD:  # the balls are still leaving: hold the tilt
             self.held += ctx.dt
             self._watch_the_fall(ctx, mass)
             if self.emptied or self.stalled or self.held >= g.POUR_HOLD_TIMEOUT:
                 self.phase, self.phase_t = RETURN, 0.0
         elif self.phase == RETURN:  # nothing left to trickle: orient back faster than the tilt went
-            self.u = min(self.u + rate * g.UNSCOOP_TIME_SCALE / g.UNSCOOP_RETURN_TIME_SCALE, last)
+            speed = rate * g.UNSCOOP_TIME_SCALE / g.UNSCOOP_RETURN_TIME_SCALE
+            if self.goal_mass > 0:  # back the way it came: on along the path would tip out what is to stay
+                self.u = max(self.u - speed, 0.0)
+            else:
+                self.u = min(self.u + speed, last)
         return super().step(ctx, state)
+
+    def _lip_elevation(self, u: float) -> float:
+        """The angle (rad) of the scoop's floor to the horizontal at path index `u`, positive with the open front
+        (the tool's +x, `tool_hull`) up: from the commanded pose, so the robot knows it from its own kinematics."""
+        _, quat = sample(self.path_pos, self.path_quat, u)
+        return math.asin(float(np.clip(quat_to_matrix(quat)[2, 0], -1.0, 1.0)))
+
+    def _meter(self, ctx, mass: float) -> None:
+        """One control step of the metered pour: command the flick, or, held still for METER_READ_TIME, read the
+        payload and decide: the goal has left (to within METER_STOP_SHORT), the scoop is empty, the time is up
+        (the pour ends: RETURN), or flick again, larger where the last one sent nothing off and smaller where it
+        sent off more than is still to go."""
+        g = ctx.gains
+        self._meter_t += ctx.dt
+        if self._flick_left > 0:
+            self._flick_left -= 1
+            return
+        if ctx.payload.still_for < g.METER_READ_TIME:
+            return
+        delivered = max(self.before_mass - mass, 0.0) if self.before_mass is not None else 0.0
+        to_go = self.goal_mass - delivered
+        if self._last_read is not None:
+            sent = self._last_read - mass
+            self.flick_log.append((self.flick_amplitude, sent))
+            # near the goal a flick grows only while it sends nothing, and slowly: one ball too many is a miss
+            little = g.POUR_STALL_MASS if self.near else max(g.POUR_STALL_MASS, g.METER_GROW_SHARE * to_go)
+            if sent < little:
+                if self.flick_amplitude >= g.METER_FLICK_MAX and sent < g.POUR_STALL_MASS:
+                    # the largest flick sent nothing: what is left lies back from the lip, so hold the tilt further
+                    self.extra_tilt = min(self.extra_tilt + g.METER_TILT_STEP, g.METER_TILT_MAX)
+                growth = g.METER_NEAR_GROWTH if self.near else g.METER_FLICK_GROWTH
+                self.flick_amplitude = min(self.flick_amplitude * growth, g.METER_FLICK_MAX)
+            elif sent > to_go:
+                self.flick_amplitude = max(self.flick_amplitude / g.METER_FLICK_GROWTH, g.METER_FLICK_MIN)
+        if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again from the gentlest flick
+            self.near = True
+            self.flick_amplitude = min(self.flick_amplitude, g.METER_FLICK_MIN)
+        self._last_read = mass
+        self.still_mass = mass
+        if to_go <= g.METER_STOP_SHORT or mass <= g.EMPTY_MAX_MASS or self._meter_t >= g.METER_TIMEOUT:
+            self.metered = to_go <= g.METER_STOP_SHORT
+            self.emptied = mass <= g.EMPTY_MAX_MASS
+            self.stalled = True  # the pour is over, whatever ended it
+            self.phase, self.phase_t = RETURN, 0.0
+            return
+        self.flicks += 1
+        self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
+
+    def desired(self, ctx, state):
+        pos, quat = super().desired(ctx, state)
+        if self.phase == METER:
+            flick = self.flick_amplitude if self._flick_left > 0 else 0.0
+            quat = quat_mul(quat, quat_from_rotvec(np.array([ctx.gains.METER_ROLL, 0.0, 0.0])))
+            quat = quat_mul(quat, yaw_pitch_quat(0.0, self.extra_tilt + flick))
+        return pos, quat
+
+    def _hold_step(self, ctx, state):
+        """A control step of the metered pour: the commanded pose is the held tilt (turned by the flick while one
+        runs) plus the tracker's lead as it stood when the tilt was reached. The lead is not integrated here: a
+        flick's deliberate error would wind it up and the scoop would ring after each flick."""
+        pos, quat = self.desired(ctx, state)
+        error = np.concatenate([pos - state.pos, rotation_error(quat, state.quat)])
+        self.last_error = error
+        cmd_pos = pos + self.offset[:3]
+        cmd_quat = quat_mul(quat_from_rotvec(self.offset[3:]), quat)
+        self.t += ctx.dt
+        self.check(ctx, state, error)
+        return cmd_pos, cmd_quat, self.wrench(ctx, state, (pos, quat))
 
     def _watch_the_fall(self, ctx, mass: float) -> None:
         g = ctx.gains
@@ -611,7 +729,8 @@ class Unscoop(Skill):
 
     def goal_reached(self, ctx, state, error) -> bool:
         """Poured (empty, or the payload stopped falling at the tilt), back at the end pose, and weighed still."""
-        done = (self.phase == RETURN and (self.emptied or self.stalled) and self.u >= len(self.path_pos) - 1
+        back = self.u <= 0.0 if self.goal_mass > 0 else self.u >= len(self.path_pos) - 1
+        done = (self.phase == RETURN and (self.emptied or self.stalled) and back
                 and self.within_tolerance(ctx, error) and self._weighed(ctx))
         if done:
             self.after_mass = ctx.payload.mass
@@ -619,10 +738,16 @@ class Unscoop(Skill):
 
     def timeout(self, ctx) -> float:
         g = ctx.gains
-        return self.duration + g.POUR_HOLD_TIMEOUT + 2 * g.POUR_WEIGH_TIMEOUT + g.SETTLE_TIMEOUT
+        meter = g.METER_TIMEOUT + g.METER_READ_TIME + g.METER_FLICK_TIME if self.goal_mass > 0 else 0.0
+        return self.duration + g.POUR_HOLD_TIMEOUT + 2 * g.POUR_WEIGH_TIMEOUT + g.SETTLE_TIMEOUT + meter
 
     def goal_description(self, ctx) -> str:
-        how = "emptied" if self.emptied else "poured until the payload stopped falling"
+        if self.goal_mass > 0:
+            how = (f"metered {1000 * self.goal_mass:.0f} g in {self.flicks} flicks" if self.metered else
+                   f"metered pour ended short of {1000 * self.goal_mass:.0f} g after {self.flicks} flicks "
+                   f"({'the scoop emptied' if self.emptied else 'time up'})")
+        else:
+            how = "emptied" if self.emptied else "poured until the payload stopped falling"
         delivered = self.delivered_mass
         said = "" if delivered is None else f", {1000 * delivered:.0f} g delivered by the F/T"
         return f"{how}{said}, {1000 * ctx.payload.mass:.0f} g left, back at the end pose"

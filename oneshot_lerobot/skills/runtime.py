@@ -283,6 +283,9 @@ class SkillRuntime:
                            "ft_work_j": round(self.effort_log[i], 5)})
             if s.waypoint_work is not None:
                 skills[-1]["ft_work_per_waypoint_j"] = [round(float(w), 6) for w in s.waypoint_work]
+            flicks = getattr(s, "flick_log", None)
+            if flicks:  # a metered pour: each flick's amplitude and what the F/T said it sent off
+                skills[-1]["flicks"] = [{"rad": round(a, 4), "sent_kg": round(m, 5)} for a, m in flicks]
         for entry, (name, mass) in zip([e for e in skills if e["outcome"] not in ("running", "pending")], self.payload_log):
             entry["payload_kg_end"] = round(mass, 5)
         return {"mode": self.mode, "skills": skills, "ft_estimate": self._ft_estimate(),

@@ -13,6 +13,9 @@ the **tunable parameters** that self-evaluation and coaching change and nothing 
   set; never below the container's floor clearance (`skills.library.Scoop.world_path`).
 - `unscoop.pour_pitch_offset`: extra pitch (rad, nose down positive) at the pour's peak tilt, blended in with the
   tilt so the pour starts and ends where it was demonstrated. Default: 0.
+- `unscoop.pour_goal`: the mass (kg) a metered pour delivers. Set by coaching (the coach's goal): at the tilt the
+  scoop is flicked nose down and back, a few balls at a time, and weighed still after each flick until the F/T says
+  the goal has left (`skills.library.Unscoop`). Stored only where set; absent, the pour empties the scoop.
 - `coach_<axis>` on every skill, axis one of COACH_AXES: the coach's offset along that degree of motion (section
   III-E), m along the reference object's x, y, z or rad about the tool's own x (roll), y (pitch, nose down positive),
   z (yaw). Stored only where a coach set it. A skill applies it to its whole path; the unscoop pours with it instead:
@@ -45,6 +48,7 @@ SCOOP_WAYPOINTS = 5  # K: points along the drag where self-evaluation may turn t
 SCOOP_OFFSET_LIMIT = 0.35  # rad (20 deg): the bounded orientation change around the path at a waypoint
 SCOOP_DEPTH_LIMIT = 0.012  # m: the most self-evaluation moves the drag up or down (about 13 g of steel balls per mm)
 POUR_PITCH_LIMIT = 0.5  # rad (29 deg) more or less nose-down than demonstrated at the pour's peak
+POUR_GOAL_LIMIT = 1.0  # kg: the most a metered pour may be asked to deliver (far above what any scoop holds)
 COACH_TRANSLATIONS = ("x", "y", "z")  # m along the reference object's axes (z up)
 COACH_ROTATIONS = ("roll", "pitch", "yaw")  # rad about the tool's own x (towards the lip), y, z (out of the bowl)
 COACH_AXES = COACH_TRANSLATIONS + COACH_ROTATIONS  # the coach's degrees of motion (paper section III-E)
@@ -106,9 +110,13 @@ TUNABLE_PARAMETERS: dict[str, tuple[TunableParameter, ...]] = {
                          "the drag moved along the reference object's z (negative deeper), the floor clearance kept",
                          stored_only=True),
     ),
-    "unscoop": (TunableParameter(
-        "pour_pitch_offset", "rad", -POUR_PITCH_LIMIT, POUR_PITCH_LIMIT,
-        "extra pitch (nose down positive, tool y axis) at the pour's peak tilt, blended in with the tilt"),),
+    "unscoop": (
+        TunableParameter("pour_pitch_offset", "rad", -POUR_PITCH_LIMIT, POUR_PITCH_LIMIT,
+                         "extra pitch (nose down positive, tool y axis) at the pour's peak tilt, blended in with the tilt"),
+        TunableParameter("pour_goal", "kg", 0.0, POUR_GOAL_LIMIT,
+                         "the mass a metered pour delivers: at the tilt the scoop is flicked until the F/T, read still "
+                         "after each flick, says this much has left (0 or absent: pour everything)", stored_only=True),
+    ),
 }
 
 
@@ -226,6 +234,11 @@ class SkillSpec:
         """A copy with one tunable parameter set (validated against its bounds)."""
         self.tunable(name)
         return dataclasses.replace(self, tunables={**self.tunables, name: value})
+
+    def without_tunable(self, name: str) -> SkillSpec:
+        """A copy with one stored-only tunable parameter removed (back to its behaviour when unset)."""
+        self.tunable(name)
+        return dataclasses.replace(self, tunables={k: v for k, v in self.tunables.items() if k != name})
 
     def coach_offsets(self) -> dict[str, float]:
         """The coached offsets by axis (only those set)."""

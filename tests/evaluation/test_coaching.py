@@ -9,6 +9,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +110,7 @@ def test_a_full_trial_is_the_branched_run_s_first_trial(policy, suite, coached, 
     (["--goal-g", "10", "--skill", "juggle"], "--skill 'juggle'"),
     (["--goal-g", "10", "--direction", "sideways"], "direction 'sideways' for pitch"),
     (["--goal-g", "10", "--trials", "0"], "--trials 0"),
+    (["--goal-g", "10", "--pour", "tipped"], "--pour: invalid choice: 'tipped'"),
     (["--interactive"], "--interactive needs a terminal"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(policy, tmp_path, args, message):
@@ -145,9 +147,11 @@ def test_eval_at_a_goal_uses_the_coached_answer_and_refuses_goals_outside_the_co
     from oneshot_lerobot.policies.oneshot import policy_folder as pf
 
     report = json.loads((coached / pf.COACH_REPORT_FILE).read_text())
+    coached_pour = next(s for s in pf.read_skill_sequence(coached).skills if s.skill == "unscoop")
+    assert report["pour"] == "metered" and coached_pour.tunables["pour_goal"] == 0.008  # it meters the goal it met
     derived = goal_policy(coached, 0.008, tmp_path / "at_8g")
     unscoop = next(s for s in pf.read_skill_sequence(derived).skills if s.skill == "unscoop")
-    assert unscoop.coach_offsets() == {"pitch": report["greedy_value"]}
+    assert unscoop.coach_offsets() == {"pitch": report["greedy_value"]} and unscoop.tunables["pour_goal"] == 0.008
     from oneshot_lerobot.policies.oneshot.modeling_oneshot import OneShotPolicy
 
     loaded = OneShotPolicy.from_pretrained(str(derived))  # what `oneshot eval` and `lerobot-eval` load
@@ -385,3 +389,30 @@ def test_a_branched_arm_tried_before_is_not_simulated_again(policy, suite, coach
     assert ds.meta.total_episodes == 3
     lengths = [ds.meta.episodes[i]["length"] for i in range(3)]
     assert lengths[2] == lengths[1]
+
+
+def test_the_metered_pour_delivers_the_goal_and_keeps_the_rest(policy, tmp_path):
+    """From the same saved state before the pour, the open pour tips out all the scoop carries, and the metered pour
+    (`unscoop.pour_goal`, what coaching sets) flicks out the goal, weighing after each flick, and carries the rest
+    back: the twin's masses say it delivered the goal within the coaching tolerance, nothing spilled, and the F/T's
+    reading of what left agrees with them."""
+    from oneshot_lerobot.evaluation.evaluator import nominal_twin
+    from oneshot_lerobot.evaluation.trials import TrialJob, run_trial
+    from oneshot_lerobot.learning.bandit import BanditSettings
+
+    # a heaped scoop, as the self-evaluated policies carry: this small policy's scoop 4 mm deeper in a full bed
+    # carries about 135 g (in a bed of 150 balls, 9 balls in one layer: flicks then send them all off at once)
+    deeper, balls = {"scoop": {"coach_z": -0.004}}, 300
+    job = TrialJob(str(policy), nominal_twin(policy), seed=0, n_balls=balls, container_shift_m=0.02, max_steps=900,
+                   tunables=deeper, capture_at="unscoop")
+    open_pour = run_trial(job)
+    carried = open_pour.masses["target"] + open_pour.masses["scoop"]
+    goal, ball, tolerance = 0.025, 0.00411, BanditSettings().tolerance_kg
+    assert open_pour.masses["target"] > goal + 3 * ball, "the scoop must carry more than the goal for this test"
+    metered = run_trial(replace(job, capture_at=None, branch=open_pour.captured, start_skill="unscoop",
+                                tunables={**deeper, "unscoop": {"pour_goal": goal}}))
+    assert abs(metered.masses["target"] - goal) <= tolerance, metered.masses
+    assert metered.masses["spilled"] < ball and metered.masses["scoop"] > carried - goal - tolerance - ball
+    assert abs(metered.ft_estimate["delivered_kg"] - metered.masses["target"]) < ball / 2
+    (pour,) = [s for s in metered.skills if s["skill"] == "unscoop"]
+    assert pour["outcome"] == "goal" and pour["reason"].startswith("metered 25 g in") and pour["flicks"]

@@ -4,6 +4,7 @@ with default tunables, tunables checked against their bounds, and what the tunab
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -265,3 +266,25 @@ def test_a_coached_pitch_is_the_pour_tilt_from_the_demonstrated_start():
     assert _pitch_between(coached[peak], demo[0]) == pytest.approx([0.0, 0.25, 0.0], abs=1e-9)  # tilts to 0.25 rad
     assert rotation_angle(coached[0], demo[0]) == pytest.approx(0.0, abs=1e-9)  # from the demonstrated start
     assert rotation_angle(coached[-1], demo[0]) < 0.01  # and back
+
+
+def test_a_metered_pour_goal_is_stored_only_where_set_and_bounded():
+    from oneshot_lerobot.skills.library import Unscoop
+
+    spec = SkillSpec.from_json(_entry("unscoop"))
+    assert "pour_goal" not in spec.to_json()["tunables"] and not spec.tuned
+    metered = spec.with_tunable("pour_goal", 0.025)
+    assert metered.tuned and SkillSpec.from_json(metered.to_json()) == metered
+    assert metered.without_tunable("pour_goal") == spec  # back to the open pour
+    for bad in (-0.001, 2.0):
+        with pytest.raises(SkillSpecError, match="outside its bounds"):
+            spec.with_tunable("pour_goal", bad)
+    # the skill reads it at its start: a metered pour's time limit has room for its flicks
+    ctx = _context()
+    open_pour, metered_pour = Unscoop(spec, FPS), Unscoop(metered, FPS)
+    pos, quat = open_pour.world_path(ctx)
+    state = SimpleNamespace(pos=pos[0], quat=quat[0])  # the tool where the pour starts
+    open_pour.start(ctx, state, 0.0)
+    metered_pour.start(ctx, state, 0.0)
+    assert metered_pour.goal_mass == 0.025 and open_pour.goal_mass == 0.0
+    assert metered_pour.timeout(ctx) - open_pour.timeout(ctx) >= ctx.gains.METER_TIMEOUT
