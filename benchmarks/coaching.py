@@ -2,14 +2,18 @@
 
 For each demo seed (its self-evaluated policy, cached by benchmarks/selfeval.py under --cache) and coaching seed
 (one bed each, as `oneshot coach --seed`):
-- the partial goals (--goals-g, default 15 25 35 g) are coached on the scoop, z, up (a shallower scoop carries
-  less); the full goal (--full-goal-g, the paper's 100 g) on the scoop, z, in the direction a person watching the
-  uncoached trial would say (down where it delivered less, up where more). Why the scoop and not the paper's
-  unscoop pitch: with this open-front scoop and rolling steel balls, a held pour is all or nothing (README);
-- trials branch from one saved twin state at the scoop's start. The twin is deterministic (an arm replayed from the
-  same state delivers the same grams), so each arm of a bed runs once and every bandit (goals x methods) plays on
-  those outcomes (`learning.bandit.simulate`, the choose -> trial -> update loop of `oneshot coach`). One real
-  `oneshot coach` run per demo checks this: its trials must match the memoised outcomes gram for gram.
+- `--pour metered` (the default, as `oneshot coach`): every goal (--goals-g, default 15 25 35 g, and --full-goal-g,
+  the paper's 100 g) is coached with the paper's input, the unscoop on pitch, down, the pour metered to the goal
+  (flicked out and weighed with the F/T after each flick, `unscoop.pour_goal`);
+- `--pour open` (the pour of before: all that leaves at the coached tilt): the partial goals are coached on the
+  scoop, z, up (a shallower scoop carries less), the full goal on the scoop, z, in the direction a person watching
+  the uncoached trial would say (down where it delivered less, up where more): an open pour of this open-front
+  scoop is all or nothing (README);
+- trials branch from one saved twin state at the coached skill's start. The twin is deterministic (an arm replayed
+  from the same state delivers the same grams), so each arm of a bed (and, metered, of a goal) runs once and every
+  bandit (methods) plays on those outcomes (`learning.bandit.simulate`, the choose -> trial -> update loop of
+  `oneshot coach`). One real `oneshot coach` run per demo checks this: its trials must match the memoised outcomes
+  gram for gram.
 Figures, each beside its goal:
 1. trials until the greedy arm delivered within +-5 g of the goal (ground truth) on 3 consecutive trials: median
    per method (goal <= 10; the paper: within 30);
@@ -21,7 +25,7 @@ Figures, each beside its goal:
 The F/T delivered error is benchmarks/ft_delivered.py's.
 
 Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
-      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--bandit-only]
+      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--pour metered|open] [--bandit-only]
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ GOAL_TRIALS = 10
 GOAL_WITHIN_PC = 80.0
 GOAL_INTERPOLATED_PC = 70.0
 MAX_SPILL_KG = 0.010
-SKILL, AXIS = "scoop", "z"
+INPUTS = {"metered": ("unscoop", "pitch"), "open": ("scoop", "z")}  # the coached skill and axis per pour
+OPEN_GOAL = -1  # the arm table's goal key of an open pour (its outcomes do not depend on the goal)
 
 
 def within(eval_info: dict, goal_kg: float) -> float:
@@ -57,42 +62,48 @@ def within(eval_info: dict, goal_kg: float) -> float:
 
 
 class ArmTable:
-    """The outcome of every (bed, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg)."""
+    """The outcome of every (bed, goal, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg). An
+    open pour's outcomes do not depend on the goal (key OPEN_GOAL); a metered pour's do (its pour_goal)."""
 
-    def __init__(self, folder: Path, suite, workers: int, cache: Path | None = None) -> None:
+    def __init__(self, folder: Path, suite, workers: int, pour: str, cache: Path | None = None) -> None:
         from oneshot_lerobot.evaluation.coaching import coached_skill_index
         from oneshot_lerobot.evaluation.evaluator import nominal_twin
         from oneshot_lerobot.parallel import RunnerConfig
         from oneshot_lerobot.policies.oneshot import policy_folder as pf
         from oneshot_lerobot.skills.spec import coach_parameter
 
-        self.folder, self.suite = folder, suite
+        self.folder, self.suite, self.pour = folder, suite, pour
+        self.skill, self.axis = INPUTS[pour]
         self.twin = nominal_twin(folder)
         self.sequence = pf.read_skill_sequence(folder)
-        self.index = coached_skill_index(self.sequence, SKILL)
-        self.parameter = coach_parameter(AXIS)
+        self.index = coached_skill_index(self.sequence, self.skill)
+        self.parameter = coach_parameter(self.axis)
         self.runner = RunnerConfig(workers=workers)
         self.branches: dict[int, bytes] = {}
         self.uncoached: dict[int, tuple[float, float, float]] = {}
-        self.outcomes: dict[tuple[int, float], tuple[float, float, float]] = {}
+        self.outcomes: dict[tuple[int, int, float], tuple[float, float, float]] = {}
         self.trials_run = 0
         self.cache = cache  # a JSON of the outcomes so far: a re-run (e.g. another method) replays them
         if cache is not None and cache.is_file():
             saved = json.loads(cache.read_text())
             self.uncoached = {int(k): tuple(v) for k, v in saved["uncoached"].items()}
-            self.outcomes = {(int(b), float(a)): tuple(v) for b, a, *v in saved["outcomes"]}
+            self.outcomes = {(int(b), int(g), float(a)): tuple(v) for b, g, a, *v in saved["outcomes"]}
+
+    def goal_key(self, goal_kg: float) -> int:
+        return round(goal_kg * 1e6) if self.pour == "metered" else OPEN_GOAL  # mg
 
     def save(self) -> None:
         if self.cache is not None:
             self.cache.parent.mkdir(parents=True, exist_ok=True)
             self.cache.write_text(json.dumps({"uncoached": {str(k): v for k, v in self.uncoached.items()},
-                                              "outcomes": [[b, a, *v] for (b, a), v in self.outcomes.items()]}))
+                                              "outcomes": [[*k, *v] for k, v in self.outcomes.items()]}))
 
-    def _job(self, bed: int, value: float, capture: bool = False):
+    def _job(self, bed: int, goal: int, value: float, capture: bool = False):
         from oneshot_lerobot.evaluation.coaching import trial_job
 
         return trial_job(self.folder, self.twin, self.suite, self.sequence, self.index, self.parameter, value, bed,
-                         branch=None if capture else self.branches[bed], capture=capture, trace=False)
+                         branch=None if capture else self.branches[bed], capture=capture, trace=False,
+                         pour_goal_kg=goal / 1e6 if goal != OPEN_GOAL else None)
 
     @staticmethod
     def _outcome(result) -> tuple[float, float, float]:
@@ -101,10 +112,12 @@ class ArmTable:
         return delivered_kg(result), float(result.masses.get("target", 0.0)), float(result.masses.get("spilled", 0.0))
 
     def capture(self, beds: list[int]) -> None:
+        """The uncoached trial of each bed (an open pour), saving the twin at the coached skill's start."""
         from oneshot_lerobot.evaluation.trials import run_trials
 
         todo = [b for b in beds if b not in self.branches]
-        for bed, result in zip(todo, run_trials([self._job(b, 0.0, capture=True) for b in todo], self.runner)):
+        for bed, result in zip(todo, run_trials([self._job(b, OPEN_GOAL, 0.0, capture=True) for b in todo],
+                                                self.runner)):
             self.branches[bed] = result.captured
             self.uncoached[bed] = self._outcome(result)
             self.trials_run += 1
@@ -114,11 +127,11 @@ class ArmTable:
         if bed not in self.branches:
             self.capture([bed])
 
-    def get(self, keys: list[tuple[int, float]]) -> list[tuple[float, float, float]]:
+    def get(self, keys: list[tuple[int, int, float]]) -> list[tuple[float, float, float]]:
         from oneshot_lerobot.evaluation.trials import run_trials
 
         todo = sorted({k for k in keys if k not in self.outcomes})
-        for bed in sorted({b for b, _ in todo}):
+        for bed in sorted({b for b, _, _ in todo}):
             self._branch(bed)
         for key, result in zip(todo, run_trials([self._job(*k) for k in todo], self.runner)):
             self.outcomes[key] = self._outcome(result)
@@ -132,10 +145,19 @@ def main() -> int:
     import numpy as np
 
     from oneshot_lerobot.evaluation import evaluate
-    from oneshot_lerobot.evaluation.coaching import CoachInput, coach, coach_seed, goal_policy, policy_with
+    from oneshot_lerobot.evaluation.coaching import (
+        POUR_GOAL,
+        CoachInput,
+        coach,
+        coach_seed,
+        goal_policy,
+        policy_with,
+        pour_skill_indices,
+    )
     from oneshot_lerobot.evaluation.suite import load_suite
     from oneshot_lerobot.learning.bandit import (
         CoachBandit,
+        arm_label,
         coach_arms,
         converged_trial,
         expected_order,
@@ -153,6 +175,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
     ap.add_argument("--out", default=str(REPO / "out" / "bench_coaching"))
+    ap.add_argument("--pour", choices=("metered", "open"), default="metered",
+                    help="metered: every goal coached on the unscoop's pitch, the pour metered to it (default); open: "
+                         "the pour of before, the goals coached on the scoop's depth")
     ap.add_argument("--bandit-only", action="store_true",
                     help="trials to converge only (no real coaching run, no evaluations); outcomes are kept in "
                          "OUT/<seed>/arm_table.json and replayed by the next run")
@@ -173,23 +198,26 @@ def main() -> int:
             print(f"demo seed {seed}: no self-evaluated policy at {policy}: run benchmarks/selfeval.py --seeds "
                   f"{seed} first")
             return 2
-        table = ArmTable(policy, suite, args.workers, out / str(seed) / "arm_table.json")
+        table = ArmTable(policy, suite, args.workers, args.pour, out / str(seed) / f"arm_table_{args.pour}.json")
+        skill, axis = table.skill, table.axis
         beds = [coach_seed(cs) for cs in args.coach_seeds]
         table.capture([b for b in beds if b not in table.uncoached])
         bandits, tags = [], []
         for cs, bed in zip(args.coach_seeds, beds):
             for goal in goals:
-                if goal in goals[:-1]:
+                if args.pour == "metered":
+                    direction = "down"  # the paper's input
+                elif goal in goals[:-1]:
                     direction = "up"
                 else:  # what a person watching the uncoached trial says: more (down) or less (up)
                     direction = "down" if table.uncoached[bed][1] < goal else "up"
-                arms = coach_arms(AXIS, direction)
+                arms = coach_arms(axis, direction)
                 for method in args.methods:
-                    bandits.append(CoachBandit(arms, goal, method, seed=cs, order=expected_order(SKILL, AXIS, direction)))
+                    bandits.append(CoachBandit(arms, goal, method, seed=cs, order=expected_order(skill, axis, direction)))
                     tags.append((cs, bed, goal, method, arms))
 
         def outcomes(batch):
-            got = table.get([(tags[i][1], tags[i][4][arm]) for i, arm in batch])
+            got = table.get([(tags[i][1], table.goal_key(tags[i][2]), tags[i][4][arm]) for i, arm in batch])
             return [(ft, truth) for ft, truth, _ in got]
 
         histories = simulate(bandits, args.trials, outcomes)
@@ -199,44 +227,51 @@ def main() -> int:
             converged[method][f"{1000 * goal:g}"].append(c)
             if cs == args.coach_seeds[0]:
                 answers[(goal, method)] = arms[bandit.greedy()]
-            tried = table.outcomes[(bed, arms[bandit.greedy()])]  # both methods answer with a tried arm
+            tried = table.outcomes[(bed, table.goal_key(goal), arms[bandit.greedy()])]  # a tried arm answers
             print(f"demo seed {seed} coach seed {cs} goal {1000 * goal:g} g {method}: converged after {c} trials, "
-                  f"answer z {1000 * arms[bandit.greedy()]:+.1f} mm delivering {1000 * tried[1]:.1f} g (uncoached "
-                  f"{1000 * table.uncoached[bed][1]:.1f} g)")
+                  f"answer {skill} {arm_label(arms[bandit.greedy()], axis)} delivering {1000 * tried[1]:.1f} g "
+                  f"(uncoached {1000 * table.uncoached[bed][1]:.1f} g)")
         if args.bandit_only:
             print(f"demo seed {seed}: {table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
             continue
         # one real `oneshot coach` run: it must see the memoised outcomes
         lo, hi = goals[0], goals[-2]
         first = out / str(seed) / "coached_lo"
-        real = coach(policy, first, CoachInput(lo, SKILL, AXIS, "up"), trials=args.trials, method=args.methods[0],
-                     seed=args.coach_seeds[0], overwrite=True, progress=False)
+        partial_direction = "down" if args.pour == "metered" else "up"
+        real = coach(policy, first, CoachInput(lo, skill, axis, partial_direction), trials=args.trials,
+                     method=args.methods[0], seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
         rows = real.report["per_trial"]
         bed = beds[0]
-        same = sum(abs(r["delivered_kg"] - table.get([(bed, r["arm_value"])])[0][0]) < 1e-9 for r in rows)
+        same = sum(abs(r["delivered_kg"] - table.get([(bed, table.goal_key(lo), r["arm_value"])])[0][0]) < 1e-9
+                   for r in rows)
         checks.append(f"demo seed {seed}: `oneshot coach` matched the memoised outcomes on {same}/{len(rows)} trials")
         print(checks[-1])
         memo_ok = memo_ok and same == len(rows)
         both = out / str(seed) / "coached_lo_hi"
-        coach(first, both, CoachInput(hi, SKILL, AXIS, "up"), trials=args.trials, method=args.methods[0],
-              seed=args.coach_seeds[0], overwrite=True, progress=False)
-        # evaluations: each distinct answer once
-        evaluated: dict[float, dict] = {}
+        coach(first, both, CoachInput(hi, skill, axis, partial_direction), trials=args.trials, method=args.methods[0],
+              seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
+        # evaluations: each distinct coached policy once (an open pour's by its arm, a metered one's by arm and goal)
+        evaluated: dict[tuple[float, int], dict] = {}
         partial = goals[:-1]
+        pours = pour_skill_indices(table.sequence)
         for (goal, method), value in sorted(answers.items()):
             if goal not in (partial[len(partial) // 2], goals[-1]):
                 continue  # the middle partial goal and the full goal are evaluated
-            if value not in evaluated:
-                folder = policy_with(policy, {(table.index, table.parameter): value},
-                                     out / str(seed) / f"z{1000 * value:+.1f}mm", overwrite=True)
-                evaluated[value] = evaluate(folder, out / str(seed) / f"eval_z{1000 * value:+.1f}mm",
-                                            suite=eval_suite, workers=args.workers, overwrite=True, progress=False,
-                                            rollouts=False, videos=0).info
-            pc = within(evaluated[value], goal)
+            key = (value, table.goal_key(goal))
+            name = f"{axis}{value:+.4g}" + ("" if key[1] == OPEN_GOAL else f"_{1000 * goal:g}g")
+            if key not in evaluated:
+                values = {(table.index, table.parameter): value}
+                if args.pour == "metered":
+                    values.update({(i, POUR_GOAL): goal for i in pours})
+                folder = policy_with(policy, values, out / str(seed) / name, overwrite=True)
+                evaluated[key] = evaluate(folder, out / str(seed) / f"eval_{name}", suite=eval_suite,
+                                          workers=args.workers, overwrite=True, progress=False, rollouts=False,
+                                          videos=0).info
+            pc = within(evaluated[key], goal)
             hits.setdefault(f"{method} {1000 * goal:g} g", []).append(pc)
-            med = evaluated[value]["aggregated"]["median_transferred_g"]
-            print(f"demo seed {seed} goal {1000 * goal:g} g {method}: z {1000 * value:+.1f} mm, {pc:.0f}% of "
-                  f"{args.episodes} eval episodes within +-5 g (median {med:.1f} g)")
+            med = evaluated[key]["aggregated"]["median_transferred_g"]
+            print(f"demo seed {seed} goal {1000 * goal:g} g {method}: {skill} {arm_label(value, axis)}, {pc:.0f}% "
+                  f"of {args.episodes} eval episodes within +-5 g (median {med:.1f} g)")
         middle = (lo + hi) / 2
         derived = goal_policy(both, middle, out / str(seed) / "between_policy", overwrite=True)
         info = evaluate(derived, out / str(seed) / "between_eval", suite=eval_suite, workers=args.workers,
@@ -263,7 +298,7 @@ def main() -> int:
         print(f"interpolated goal: within +-5 g, worst demo {min(interpolated):.0f}%, median "
               f"{float(np.median(interpolated)):.0f}% (goal >= {GOAL_INTERPOLATED_PC:g}%)")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps({"converged": converged, "within_pc": hits,
+    (out / "results.json").write_text(json.dumps({"pour": args.pour, "converged": converged, "within_pc": hits,
                                                   "interpolated_pc": interpolated, "checks": checks}, indent=1))
     if not memo_ok:
         print("the memoised outcomes differ from a real `oneshot coach` run: the bandit figures above are not valid")

@@ -6,3 +6,4 @@ axis: pitch
 direction: down
 trials: 12
 method: epsilon
+pour: metered   # the pour flicks out the goal, weighing with the F/T after each flick; open: the paper's open pour
