@@ -25,7 +25,8 @@ Figures, each beside its goal:
 The F/T delivered error is benchmarks/ft_delivered.py's.
 
 Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
-      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--pour metered|open] [--bandit-only]
+      [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--pour metered|open]
+      [--eval-methods epsilon] [--bandit-only]
 """
 
 from __future__ import annotations
@@ -175,6 +176,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
     ap.add_argument("--out", default=str(REPO / "out" / "bench_coaching"))
+    ap.add_argument("--eval-methods", nargs="+", default=None,
+                    help="the methods whose coached policies are evaluated (default: every --methods); a metered "
+                         "pour meters alike from every arm that reaches level, so one method's eval may do")
     ap.add_argument("--pour", choices=("metered", "open"), default="metered",
                     help="metered: every goal coached on the unscoop's pitch, the pour metered to it (default); open: "
                          "the pour of before, the goals coached on the scoop's depth")
@@ -182,6 +186,7 @@ def main() -> int:
                     help="trials to converge only (no real coaching run, no evaluations); outcomes are kept in "
                          "OUT/<seed>/arm_table.json and replayed by the next run")
     args = ap.parse_args()
+    eval_methods = args.eval_methods or args.methods
     out = Path(args.out)
     suite = load_suite()
     eval_suite = suite.replace(episodes=args.episodes)
@@ -255,7 +260,7 @@ def main() -> int:
         partial = goals[:-1]
         pours = pour_skill_indices(table.sequence)
         for (goal, method), value in sorted(answers.items()):
-            if goal not in (partial[len(partial) // 2], goals[-1]):
+            if goal not in (partial[len(partial) // 2], goals[-1]) or method not in eval_methods:
                 continue  # the middle partial goal and the full goal are evaluated
             key = (value, table.goal_key(goal))
             name = f"{axis}{value:+.4g}" + ("" if key[1] == OPEN_GOAL else f"_{1000 * goal:g}g")
