@@ -102,7 +102,6 @@ class SkillGains:
     METER_GROW_SHARE: float = 0.25
     METER_NEAR: float = 0.02  # kg (5 balls) still to go, within which the flicks start again from METER_FLICK_MIN
     METER_NEAR_GROWTH: float = 1.15  # and grow by this only after a flick that sent nothing
-    METER_ROLL: float = 0.0  # rad about the tool's x while metering
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
     METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
     METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
@@ -697,7 +696,6 @@ class Unscoop(Skill):
         pos, quat = super().desired(ctx, state)
         if self.phase == METER:
             flick = self.flick_amplitude if self._flick_left > 0 else 0.0
-            quat = quat_mul(quat, quat_from_rotvec(np.array([ctx.gains.METER_ROLL, 0.0, 0.0])))
             quat = quat_mul(quat, yaw_pitch_quat(0.0, self.extra_tilt + flick))
         return pos, quat
 
@@ -728,7 +726,8 @@ class Unscoop(Skill):
             self.stalled = True
 
     def goal_reached(self, ctx, state, error) -> bool:
-        """Poured (empty, or the payload stopped falling at the tilt), back at the end pose, and weighed still."""
+        """Poured (empty, or the payload stopped falling at the tilt, or a metered pour's goal left), back at the end
+        pose (a metered pour: back at its start, the way it came), and weighed still."""
         back = self.u <= 0.0 if self.goal_mass > 0 else self.u >= len(self.path_pos) - 1
         done = (self.phase == RETURN and (self.emptied or self.stalled) and back
                 and self.within_tolerance(ctx, error) and self._weighed(ctx))
@@ -750,7 +749,8 @@ class Unscoop(Skill):
             how = "emptied" if self.emptied else "poured until the payload stopped falling"
         delivered = self.delivered_mass
         said = "" if delivered is None else f", {1000 * delivered:.0f} g delivered by the F/T"
-        return f"{how}{said}, {1000 * ctx.payload.mass:.0f} g left, back at the end pose"
+        back = "back at the pour's start" if self.goal_mass > 0 else "back at the end pose"
+        return f"{how}{said}, {1000 * ctx.payload.mass:.0f} g left, {back}"
 
     def timeout_description(self, ctx, error) -> str:
         if not (self.emptied or self.stalled):
