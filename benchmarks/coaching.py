@@ -147,13 +147,12 @@ def main() -> int:
 
     from oneshot_lerobot.evaluation import evaluate
     from oneshot_lerobot.evaluation.coaching import (
-        POUR_GOAL,
         CoachInput,
         coach,
         coach_seed,
         goal_policy,
         policy_with,
-        pour_skill_indices,
+        pour_goal_values,
     )
     from oneshot_lerobot.evaluation.suite import load_suite
     from oneshot_lerobot.learning.bandit import (
@@ -258,7 +257,6 @@ def main() -> int:
         # evaluations: each distinct coached policy once (an open pour's by its arm, a metered one's by arm and goal)
         evaluated: dict[tuple[float, int], dict] = {}
         partial = goals[:-1]
-        pours = pour_skill_indices(table.sequence)
         for (goal, method), value in sorted(answers.items()):
             if goal not in (partial[len(partial) // 2], goals[-1]) or method not in eval_methods:
                 continue  # the middle partial goal and the full goal are evaluated
@@ -267,7 +265,7 @@ def main() -> int:
             if key not in evaluated:
                 values = {(table.index, table.parameter): value}
                 if args.pour == "metered":
-                    values.update({(i, POUR_GOAL): goal for i in pours})
+                    values.update(pour_goal_values(table.sequence, goal))
                 folder = policy_with(policy, values, out / str(seed) / name, overwrite=True)
                 evaluated[key] = evaluate(folder, out / str(seed) / f"eval_{name}", suite=eval_suite,
                                           workers=args.workers, overwrite=True, progress=False, rollouts=False,

@@ -60,6 +60,7 @@ from ..learning.bandit import (
 from ..outputs import atomic_output, refuse_existing
 from ..parallel import RunnerConfig
 from ..policies.oneshot import policy_folder as pf
+from ..skills.spec import POUR_GOAL, POUR_SKILL, coach_parameter
 from .replay import REPLAY_META_KEY, replay_meta
 from .suite import EvalSuite, load_suite
 
@@ -71,7 +72,6 @@ COACH_SEED_BASE = 700_000  # coaching episodes stay clear of eval (1000 + i) and
 PACKING_FRACTION = 0.6  # of steel balls poured into a box: what a container holds at most
 STEEL_DENSITY = 7850.0  # kg/m^3
 GOAL_MATCH_KG = 1e-9  # two goals this close are the same goal
-POUR_SKILL, POUR_GOAL = "unscoop", "pour_goal"  # the pouring skill and its metered pour's goal (`skills.spec`)
 ANSWER_RULE = {  # how the coached arm follows from the table (`CoachBandit.greedy`), stored with it
     "epsilon": "the tried arm of the highest value (first of a tie); an untried arm's 0 only steers the search",
     "model": "the tried arm whose mean F/T-delivered quantity came nearest the goal; the fit only steers the search"}
@@ -230,6 +230,21 @@ def pour_skill_indices(sequence) -> list[int]:
     return [i for i, spec in enumerate(sequence.skills) if spec.skill == POUR_SKILL]
 
 
+def pour_goal_values(sequence, goal_kg: float) -> dict[tuple[int, str], float]:
+    """The tunables ((skill index, parameter) -> value, as `policy_with` takes them) that meter every pour of the
+    sequence to `goal_kg`."""
+    return {(i, POUR_GOAL): goal_kg for i in pour_skill_indices(sequence)}
+
+
+def with_pour_goal(sequence, goal_kg: float | None):
+    """The sequence with every pour metered to `goal_kg`, or open (the tunable removed) for None."""
+    for i in pour_skill_indices(sequence):
+        spec = sequence.skills[i]
+        spec = spec.with_tunable(POUR_GOAL, goal_kg) if goal_kg is not None else spec.without_tunable(POUR_GOAL)
+        sequence = sequence.replace_skill(i, spec)
+    return sequence
+
+
 def metered_tunables(sequence, goal_kg: float | None) -> dict[str, dict[str, float]]:
     """The tunables that make the pour metered to `goal_kg` (`unscoop.pour_goal`); {} for an open pour (None) or a
     sequence that does not pour."""
@@ -273,7 +288,6 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     what to run next. `earlier`: the folders of this coaching's earlier inputs (kept under EARLIER_DIR);
     `publish_as`: where `out` will be moved once the coaching is over (the tables' dataset paths), default `out`.
     `pour`: "metered" (the pour flicks out the goal by the F/T, in the trials and in the coached policy) or "open"."""
-    from ..skills.spec import coach_parameter
     from .evaluator import nominal_twin
     from .trials import run_trials
 
@@ -367,12 +381,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
 
     greedy = bandit.greedy()
     tuned_value = bandit.arms[greedy]
-    tuned = sequence
-    for i in pour_skill_indices(sequence):  # the coached policy meters its pour to the goal too (or pours open)
-        poured = sequence.skills[i]
-        poured = (poured.with_tunable(POUR_GOAL, pour_goal) if pour_goal is not None
-                  else poured.without_tunable(POUR_GOAL))
-        tuned = tuned.replace_skill(i, poured)
+    tuned = with_pour_goal(sequence, pour_goal)  # the coached policy meters its pour to the goal too (or pours open)
     spec = tuned.skills[index].with_tunable(parameter, tuned_value)
     tuned = tuned.replace_skill(index, spec)
     name = f"coach_{request.skill}_{request.axis}"
@@ -497,10 +506,9 @@ def goal_policy(folder: str | Path, goal_kg: float, out: str | Path, *, overwrit
     --goal-g` evaluates."""
     values = apply_goal(folder, goal_kg)
     sequence = pf.read_skill_sequence(pf.resolve_policy_folder(folder))
-    for i in pour_skill_indices(sequence):
-        if POUR_GOAL in sequence.skills[i].tunables:
-            values[(i, POUR_GOAL)] = goal_kg
-    return policy_with(folder, values, out, overwrite=overwrite)
+    metered = {key: v for key, v in pour_goal_values(sequence, goal_kg).items()
+               if POUR_GOAL in sequence.skills[key[0]].tunables}
+    return policy_with(folder, {**values, **metered}, out, overwrite=overwrite)
 
 
 def policy_with(folder: str | Path, values: dict[tuple[int, str], float], out: str | Path, *,

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from ..constants import EPISODE_STEPS
 from ..errors import OneShotError
 from ..resources import DEFAULT_SUITE, SUITES, shipped
 from ..yaml_files import load_yaml
@@ -47,8 +48,7 @@ class EvalSuite:
     seed: int = 1000
     container_shift_m: float = 0.05  # each container moves up to +- this much per axis around the demo's position
     ball_count: tuple[int, int] = (270, 330)  # inclusive range the ball count of each episode is drawn from
-    max_episode_steps: int = 900  # 30 s at 30 Hz (a robot carries and pours slower than the person, and a metered
-    # pour of 100 g flicks for about 10 s)
+    max_episode_steps: int = EPISODE_STEPS  # 30 s at 30 Hz
     camera_every: int = 1  # the camera renders every k-th step (the image is held between)
     source: str = "<defaults>"  # where it was read from, for messages
 

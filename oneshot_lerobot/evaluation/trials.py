@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from ..constants import CAMERA, CONTROL_RATE
+from ..constants import CAMERA, CONTROL_RATE, EPISODE_STEPS
 from ..errors import OneShotError
 from ..parallel import RunnerConfig, run_jobs
 
-DEFAULT_TRIAL_STEPS = 900  # 30 s at 30 Hz, the default suite's limit
+DEFAULT_TRIAL_STEPS = EPISODE_STEPS  # the default suite's limit
 TRIAL_STATE_FORMAT = "oneshot-lerobot trial state v1"
 
 

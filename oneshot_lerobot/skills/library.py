@@ -38,7 +38,7 @@ from ..geometry import (
     yaw_pitch_quat,
 )
 from .poses import sample, smooth_trajectory
-from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, SCOOP_WAYPOINTS, SkillSpec
+from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, POUR_GOAL, POUR_SKILL, SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
 WEIGH_BEFORE, TILT, HOLD, METER, RETURN = "weigh_before", "tilt", "hold", "meter", "return"  # the unscoop's phases
@@ -221,16 +221,20 @@ class Skill:
         error = np.concatenate([pos - state.pos, rotation_error(quat, state.quat)])
         d_error = np.zeros(6) if self.last_error is None else (error - self.last_error) / ctx.dt
         self.last_error = error
-        # eq. 2 on the command: x_{t+1} = x_t + k1 (f + k2 df), with its lead over the path bounded
-        self.offset += g.TRACK_K1 * (error + g.TRACK_K2 * d_error)
-        self.offset[:3] = _clip_norm(self.offset[:3], g.MAX_POSITION_OFFSET)
-        self.offset[3:] = _clip_norm(self.offset[3:], g.MAX_ROTATION_OFFSET)
+        if self.tracking():  # eq. 2 on the command: x_{t+1} = x_t + k1 (f + k2 df), with its lead over the path bounded
+            self.offset += g.TRACK_K1 * (error + g.TRACK_K2 * d_error)
+            self.offset[:3] = _clip_norm(self.offset[:3], g.MAX_POSITION_OFFSET)
+            self.offset[3:] = _clip_norm(self.offset[3:], g.MAX_ROTATION_OFFSET)
         cmd_pos = pos + self.offset[:3]
         cmd_quat = quat_mul(quat_from_rotvec(self.offset[3:]), quat)
         wrench = self.wrench(ctx, state, (pos, quat))
         self.t += ctx.dt
         self.check(ctx, state, error)
         return cmd_pos, cmd_quat, wrench
+
+    def tracking(self) -> bool:
+        """Whether eq. 2 integrates the tracking error into the command's lead this step (False: the lead is held)."""
+        return True
 
     # ------------------------------------------------------------------ ending
     @staticmethod
@@ -520,7 +524,7 @@ class Unscoop(Skill):
     METER_STOP_SHORT, the scoop is empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
     keeping the rest, and is weighed."""
 
-    name = "unscoop"
+    name = POUR_SKILL
     kind = FORCE
 
     def time_scale(self, gains) -> float:
@@ -588,9 +592,8 @@ class Unscoop(Skill):
         self.before_mass: float | None = None  # the F/T payload held still before the pour
         self.after_mass: float | None = None  # ... and after orienting back
         self.still_mass: float | None = None  # the payload while the tilt was last held
-        self.goal_mass = float(self.spec.tunables.get("pour_goal", 0.0))  # kg, > 0: a metered pour
+        self.goal_mass = float(self.spec.tunables.get(POUR_GOAL, 0.0))  # kg, > 0: a metered pour
         self.metered = False  # the metered pour's F/T says the goal has left
-        self.flicks = 0
         self.flick_log: list[tuple[float, float]] = []  # (amplitude rad, kg the F/T said it sent off) per flick
         self.flick_amplitude = ctx.gains.METER_FLICK_PITCH
         self.near = False  # within METER_NEAR of the goal
@@ -598,6 +601,7 @@ class Unscoop(Skill):
         self._flick_left = 0  # control steps of the current flick still to command
         self._meter_t = 0.0
         self._last_read: float | None = None  # kg, the payload read still after the last flick
+        self._lead_held = False  # this step holds the tracker's lead (`tracking`)
 
     def progress(self, ctx, state) -> float:
         return self.u
@@ -616,6 +620,7 @@ class Unscoop(Skill):
         g = ctx.gains
         mass = ctx.payload.mass
         self.phase_t += ctx.dt
+        self._lead_held = False
         last = len(self.path_pos) - 1.0
         rate = last * ctx.dt / self.duration
         if self.phase == WEIGH_BEFORE:  # held at the start until the F/T reads the payload still
@@ -630,8 +635,7 @@ class Unscoop(Skill):
                 self.phase, self.phase_t = (METER if self.goal_mass > 0 else HOLD), 0.0
         elif self.phase == METER:  # flick, hold still, weigh: until the goal has left
             self._meter(ctx, mass)
-            if self.phase == METER:
-                return self._hold_step(ctx, state)
+            self._lead_held = self.phase == METER  # held while metering (the step it ends on tracks again)
         elif self.phase == HOLD:  # the balls are still leaving: hold the tilt
             self.held += ctx.dt
             self._watch_the_fall(ctx, mass)
@@ -689,7 +693,6 @@ class Unscoop(Skill):
             self.stalled = True  # the pour is over, whatever ended it
             self.phase, self.phase_t = RETURN, 0.0
             return
-        self.flicks += 1
         self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
 
     def desired(self, ctx, state):
@@ -699,18 +702,10 @@ class Unscoop(Skill):
             quat = quat_mul(quat, yaw_pitch_quat(0.0, self.extra_tilt + flick))
         return pos, quat
 
-    def _hold_step(self, ctx, state):
-        """A control step of the metered pour: the commanded pose is the held tilt (turned by the flick while one
-        runs) plus the tracker's lead as it stood when the tilt was reached. The lead is not integrated here: a
-        flick's deliberate error would wind it up and the scoop would ring after each flick."""
-        pos, quat = self.desired(ctx, state)
-        error = np.concatenate([pos - state.pos, rotation_error(quat, state.quat)])
-        self.last_error = error
-        cmd_pos = pos + self.offset[:3]
-        cmd_quat = quat_mul(quat_from_rotvec(self.offset[3:]), quat)
-        self.t += ctx.dt
-        self.check(ctx, state, error)
-        return cmd_pos, cmd_quat, self.wrench(ctx, state, (pos, quat))
+    def tracking(self) -> bool:
+        """Not on the metered pour's steps: the lead is held as it stood when the tilt was reached. A flick's
+        deliberate error would wind it up, and the scoop would ring after each flick."""
+        return not self._lead_held
 
     def _watch_the_fall(self, ctx, mass: float) -> None:
         g = ctx.gains
@@ -742,8 +737,8 @@ class Unscoop(Skill):
 
     def goal_description(self, ctx) -> str:
         if self.goal_mass > 0:
-            how = (f"metered {1000 * self.goal_mass:.0f} g in {self.flicks} flicks" if self.metered else
-                   f"metered pour ended short of {1000 * self.goal_mass:.0f} g after {self.flicks} flicks "
+            how = (f"metered {1000 * self.goal_mass:.0f} g in {len(self.flick_log)} flicks" if self.metered else
+                   f"metered pour ended short of {1000 * self.goal_mass:.0f} g after {len(self.flick_log)} flicks "
                    f"({'the scoop emptied' if self.emptied else 'time up'})")
         else:
             how = "emptied" if self.emptied else "poured until the payload stopped falling"

@@ -49,6 +49,7 @@ SCOOP_OFFSET_LIMIT = 0.35  # rad (20 deg): the bounded orientation change around
 SCOOP_DEPTH_LIMIT = 0.012  # m: the most self-evaluation moves the drag up or down (about 13 g of steel balls per mm)
 POUR_PITCH_LIMIT = 0.5  # rad (29 deg) more or less nose-down than demonstrated at the pour's peak
 POUR_GOAL_LIMIT = 1.0  # kg: the most a metered pour may be asked to deliver (far above what any scoop holds)
+POUR_SKILL, POUR_GOAL = "unscoop", "pour_goal"  # the pouring skill and its metered pour's goal (kg)
 COACH_TRANSLATIONS = ("x", "y", "z")  # m along the reference object's axes (z up)
 COACH_ROTATIONS = ("roll", "pitch", "yaw")  # rad about the tool's own x (towards the lip), y, z (out of the bowl)
 COACH_AXES = COACH_TRANSLATIONS + COACH_ROTATIONS  # the coach's degrees of motion (paper section III-E)
@@ -110,10 +111,10 @@ TUNABLE_PARAMETERS: dict[str, tuple[TunableParameter, ...]] = {
                          "the drag moved along the reference object's z (negative deeper), the floor clearance kept",
                          stored_only=True),
     ),
-    "unscoop": (
+    POUR_SKILL: (
         TunableParameter("pour_pitch_offset", "rad", -POUR_PITCH_LIMIT, POUR_PITCH_LIMIT,
                          "extra pitch (nose down positive, tool y axis) at the pour's peak tilt, blended in with the tilt"),
-        TunableParameter("pour_goal", "kg", 0.0, POUR_GOAL_LIMIT,
+        TunableParameter(POUR_GOAL, "kg", 0.0, POUR_GOAL_LIMIT,
                          "the mass a metered pour delivers: at the tilt the scoop is flicked until the F/T, read still "
                          "after each flick, says this much has left (0 or absent: pour everything)", stored_only=True),
     ),

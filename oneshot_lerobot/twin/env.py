@@ -73,7 +73,7 @@ WORKSPACE_HIGH = np.array([0.5, 0.5, 0.6])
 MAX_FORCE = 60.0  # N, |F_d| per axis
 MAX_TORQUE = 5.0  # N m
 OBS_TYPES = ("state", "pixels_agent_pos")
-DEFAULT_MAX_EPISODE_STEPS = 900  # 30 s at 30 Hz (a metered pour of 100 g flicks for about 10 s)
+DEFAULT_MAX_EPISODE_STEPS = constants.EPISODE_STEPS
 SETTLED_TIME = 1.0  # s: a delivery counts as settled when the tool rests upright and no ball flies for this long
 # (longer than any still hold of a skill: the unscoop weighs for 0.5 s and waits 0.6 s for a stalled pour)
 REST_SPEED = 0.01  # m/s of the TCP below which the tool is at rest
