@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from .constants import CAMERA_HEIGHT, POLICY_MODES
-from .errors import EXIT_USAGE, OneShotError
+from .errors import EXIT_INTERRUPTED, EXIT_USAGE, OneShotError
 from .errors import UsageError as UserError
 from .resources import DEFAULT_SUITE, SUITES, TWIN_RECIPE
 
@@ -1019,12 +1019,28 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # exiting now: a second Ctrl-C must not turn 130 into a kill
         print("oneshot: interrupted; nothing half-written was left at the output", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except (OneShotError, FileExistsError) as exc:  # a user can fix it: one line; anything else is a bug
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"oneshot {args.verb}: error: {message}", file=sys.stderr)
         return EXIT_USAGE
 
 
+def run() -> None:
+    """The process's entry point (the `oneshot` script, `python -m oneshot_lerobot.cli`): `main`'s status as its exit
+    status. After a Ctrl-C (everything already cleaned up by then) it leaves at once with 130 through `os._exit`,
+    because CPython's own exit would not: once a KeyboardInterrupt has passed through a nested `PyRun_String` (pybind11's
+    `py::exec`, which MuJoCo's callbacks module uses) CPython marks it unhandled even though `main` caught it, and at
+    exit kills itself with SIGINT instead of returning 130 (seen in CI as returncode -2)."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

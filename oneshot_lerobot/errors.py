@@ -9,6 +9,7 @@ builtin they refine (`ValueError`, `FileExistsError`, ...) so library callers ca
 from __future__ import annotations
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT: what a shell reports for a Ctrl-C
 
 
 class OneShotError(Exception):

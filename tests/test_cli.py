@@ -92,3 +92,35 @@ def test_workers_0_is_refused_by_every_verb_that_runs_jobs(tmp_path, verb):
     (line,) = proc.stderr.strip().splitlines()
     assert "--workers 0: must be at least 1" in line
     assert not (tmp_path / "out").exists()
+
+
+def test_a_caught_ctrl_c_exits_130_even_after_it_passed_through_a_nested_pyrun_string():
+    """CPython marks a KeyboardInterrupt unhandled when it ever left a nested `PyRun_String` (pybind11's `py::exec`,
+    used by MuJoCo's callbacks module), caught or not, and then exits by killing itself with SIGINT: CI saw
+    returncode -2 from `oneshot coach` after it had printed its interrupted line. The entry point exits 130."""
+    script = (
+        "import ctypes, sys\n"
+        "import oneshot_lerobot.cli as cli\n"
+        "run_string = ctypes.pythonapi.PyRun_String\n"
+        "run_string.restype = ctypes.py_object\n"
+        "run_string.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.py_object, ctypes.py_object]\n"
+        "build = cli.build_parser\n"
+        "def build_parser():\n"
+        "    parser = build()\n"
+        "    for action in parser._subparsers._group_actions:\n"
+        "        action.choices['inspect'].set_defaults(func=lambda args: run_string(b'raise KeyboardInterrupt', 257,"
+        " {}, {}))\n"
+        "    return parser\n"
+        "cli.build_parser = build_parser\n"
+        "sys.argv = ['oneshot', 'inspect', 'anything']\n"
+        "cli.run()\n"
+    )
+
+    def default_sigint() -> None:  # as a terminal's child: SIGINT neither blocked nor ignored
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=REPO_ROOT,
+                          preexec_fn=default_sigint, timeout=120)
+    assert proc.returncode == 130, (proc.returncode, proc.stderr[-2000:])
+    assert "interrupted" in proc.stderr
