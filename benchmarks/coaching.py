@@ -2,9 +2,11 @@
 
 For each demo seed (its self-evaluated policy, cached by benchmarks/selfeval.py under --cache) and coaching seed
 (one bed each, as `oneshot coach --seed`):
-- `--pour metered` (the default, as `oneshot coach`): every goal (--goals-g, default 15 25 35 g, and --full-goal-g,
-  the paper's 100 g) is coached with the paper's input, the unscoop on pitch, down, the pour metered to the goal
-  (flicked out and weighed with the F/T after each flick, `unscoop.pour_goal`);
+- `--pour metered` (the default, as `oneshot coach`): the pour is metered to the goal (flicked out and weighed with
+  the F/T after each flick, `unscoop.pour_goal`). The partial goals (--goals-g, default 15 25 35 g) are coached with
+  the paper's input, the unscoop on pitch, down; the full goal (--full-goal-g, the paper's 100 g, more than the
+  demonstrated scoop carries on some beds) on the scoop, z, down (a deeper scoop carries more; the metered pour
+  then delivers the goal of it), as the issue says;
 - `--pour open` (the pour of before: all that leaves at the coached tilt): the partial goals are coached on the
   scoop, z, up (a shallower scoop carries less), the full goal on the scoop, z, in the direction a person watching
   the uncoached trial would say (down where it delivered less, up where more): an open pour of this open-front
@@ -49,16 +51,18 @@ from oneshot_lerobot.learning.bandit import GOAL_TOLERANCE_KG as TOLERANCE_KG  #
 GOAL_TRIALS = 10
 GOAL_WITHIN_PC = 80.0
 GOAL_INTERPOLATED_PC = 70.0
-MAX_SPILL_KG = 0.010
-INPUTS = {"metered": ("unscoop", "pitch"), "open": ("scoop", "z")}  # the coached skill and axis per pour
+# the coached skill and axis per pour, for the partial goals and for the full goal
+INPUTS = {"metered": {"partial": ("unscoop", "pitch"), "full": ("scoop", "z")},
+          "open": {"partial": ("scoop", "z"), "full": ("scoop", "z")}}
 OPEN_GOAL = -1  # the arm table's goal key of an open pour (its outcomes do not depend on the goal)
 
 
 def within(eval_info: dict, goal_kg: float) -> float:
-    """Per cent of episodes with |transferred - goal| <= 5 g and at most 10 g spilled (ground truth)."""
-    eps = eval_info["per_episode"]
-    ok = [abs(e["transferred_g"] / 1000 - goal_kg) <= TOLERANCE_KG and e["spilled_g"] / 1000 <= MAX_SPILL_KG
-          for e in eps]
+    """Per cent of episodes with |transferred - goal| <= 5 g and at most 10 g spilled (ground truth; the eval's own
+    rule, `report.within_goal`)."""
+    from oneshot_lerobot.evaluation.report import within_goal
+
+    ok = [within_goal(e["transferred_g"] / 1000, e["spilled_g"] / 1000, goal_kg) for e in eval_info["per_episode"]]
     return 100.0 * sum(ok) / max(len(ok), 1)
 
 
@@ -66,7 +70,8 @@ class ArmTable:
     """The outcome of every (bed, goal, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg). An
     open pour's outcomes do not depend on the goal (key OPEN_GOAL); a metered pour's do (its pour_goal)."""
 
-    def __init__(self, folder: Path, suite, workers: int, pour: str, cache: Path | None = None) -> None:
+    def __init__(self, folder: Path, suite, workers: int, pour: str, skill: str, axis: str,
+                 cache: Path | None = None) -> None:
         from oneshot_lerobot.evaluation.coaching import coached_skill_index
         from oneshot_lerobot.evaluation.evaluator import nominal_twin
         from oneshot_lerobot.parallel import RunnerConfig
@@ -74,7 +79,7 @@ class ArmTable:
         from oneshot_lerobot.skills.spec import coach_parameter
 
         self.folder, self.suite, self.pour = folder, suite, pour
-        self.skill, self.axis = INPUTS[pour]
+        self.skill, self.axis = skill, axis
         self.twin = nominal_twin(folder)
         self.sequence = pf.read_skill_sequence(folder)
         self.index = coached_skill_index(self.sequence, self.skill)
@@ -181,11 +186,16 @@ def main() -> int:
     ap.add_argument("--pour", choices=("metered", "open"), default="metered",
                     help="metered: every goal coached on the unscoop's pitch, the pour metered to it (default); open: "
                          "the pour of before, the goals coached on the scoop's depth")
+    ap.add_argument("--eval-goals-g", type=float, nargs="+", default=None,
+                    help="the goals whose coached policies are evaluated (default: the middle partial goal and the "
+                         "full goal)")
     ap.add_argument("--bandit-only", action="store_true",
                     help="trials to converge only (no real coaching run, no evaluations); outcomes are kept in "
                          "OUT/<seed>/arm_table.json and replayed by the next run")
     args = ap.parse_args()
     eval_methods = args.eval_methods or args.methods
+    eval_goals_g = {round(g, 6) for g in (args.eval_goals_g or
+                                          [args.goals_g[len(args.goals_g) // 2], args.full_goal_g])}
     out = Path(args.out)
     suite = load_suite()
     eval_suite = suite.replace(episodes=args.episodes)
@@ -202,42 +212,57 @@ def main() -> int:
             print(f"demo seed {seed}: no self-evaluated policy at {policy}: run benchmarks/selfeval.py --seeds "
                   f"{seed} first")
             return 2
-        table = ArmTable(policy, suite, args.workers, args.pour, out / str(seed) / f"arm_table_{args.pour}.json")
-        skill, axis = table.skill, table.axis
+        tables: dict[tuple[str, str], ArmTable] = {}
+        for skill, axis in INPUTS[args.pour].values():
+            if (skill, axis) not in tables:
+                name = f"arm_table_{args.pour}" + ("" if (skill, axis) == INPUTS[args.pour]["partial"] else f"_{skill}")
+                tables[(skill, axis)] = ArmTable(policy, suite, args.workers, args.pour, skill, axis,
+                                                 out / str(seed) / f"{name}.json")
+        partial_table, full_table = (tables[INPUTS[args.pour][k]] for k in ("partial", "full"))
         beds = [coach_seed(cs) for cs in args.coach_seeds]
-        table.capture([b for b in beds if b not in table.uncoached])
+        for t in tables.values():
+            t.capture([b for b in beds if b not in t.uncoached])
         bandits, tags = [], []
         for cs, bed in zip(args.coach_seeds, beds):
             for goal in goals:
+                table = partial_table if goal in goals[:-1] else full_table
                 if args.pour == "metered":
-                    direction = "down"  # the paper's input
+                    direction = "down"  # the paper's input on the pour; a deeper scoop for the full goal
                 elif goal in goals[:-1]:
                     direction = "up"
                 else:  # what a person watching the uncoached trial says: more (down) or less (up)
                     direction = "down" if table.uncoached[bed][1] < goal else "up"
-                arms = coach_arms(axis, direction)
+                arms = coach_arms(table.axis, direction)
                 for method in args.methods:
-                    bandits.append(CoachBandit(arms, goal, method, seed=cs, order=expected_order(skill, axis, direction)))
-                    tags.append((cs, bed, goal, method, arms))
+                    bandits.append(CoachBandit(arms, goal, method, seed=cs,
+                                               order=expected_order(table.skill, table.axis, direction)))
+                    tags.append((cs, bed, goal, method, arms, table))
 
         def outcomes(batch):
-            got = table.get([(tags[i][1], table.goal_key(tags[i][2]), tags[i][4][arm]) for i, arm in batch])
-            return [(ft, truth) for ft, truth, _ in got]
+            got: dict[int, tuple[float, float, float]] = {}
+            for t in tables.values():  # each table's trials in one batch of jobs
+                mine = [(i, arm) for i, arm in batch if tags[i][5] is t]
+                for (i, _), o in zip(mine, t.get([(tags[i][1], t.goal_key(tags[i][2]), tags[i][4][arm])
+                                                  for i, arm in mine])):
+                    got[i] = o
+            return [got[i][:2] for i, _ in batch]
 
         histories = simulate(bandits, args.trials, outcomes)
-        answers: dict[tuple[float, str], float] = {}
-        for bandit, (cs, bed, goal, method, arms), (greedy, truths) in zip(bandits, tags, histories):
+        answers: dict[tuple[float, str], tuple[float, ArmTable]] = {}  # (goal, method) -> the coached arm
+        for bandit, (cs, bed, goal, method, arms, table), (greedy, truths) in zip(bandits, tags, histories):
             c = converged_trial(bandit.records, truths, goal, greedy, TOLERANCE_KG)
             converged[method][f"{1000 * goal:g}"].append(c)
             if cs == args.coach_seeds[0]:
-                answers[(goal, method)] = arms[bandit.greedy()]
+                answers[(goal, method)] = (arms[bandit.greedy()], table)
             tried = table.outcomes[(bed, table.goal_key(goal), arms[bandit.greedy()])]  # a tried arm answers
             print(f"demo seed {seed} coach seed {cs} goal {1000 * goal:g} g {method}: converged after {c} trials, "
-                  f"answer {skill} {arm_label(arms[bandit.greedy()], axis)} delivering {1000 * tried[1]:.1f} g "
-                  f"(uncoached {1000 * table.uncoached[bed][1]:.1f} g)")
+                  f"answer {table.skill} {arm_label(arms[bandit.greedy()], table.axis)} delivering "
+                  f"{1000 * tried[1]:.1f} g (uncoached {1000 * table.uncoached[bed][1]:.1f} g)", flush=True)
+        trials_run = sum(t.trials_run for t in tables.values())
         if args.bandit_only:
-            print(f"demo seed {seed}: {table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
+            print(f"demo seed {seed}: {trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
             continue
+        table, skill, axis = partial_table, partial_table.skill, partial_table.axis
         # one real `oneshot coach` run: it must see the memoised outcomes
         lo, hi = goals[0], goals[-2]
         first = out / str(seed) / "coached_lo"
@@ -255,17 +280,17 @@ def main() -> int:
         coach(first, both, CoachInput(hi, skill, axis, partial_direction), trials=args.trials, method=args.methods[0],
               seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
         # evaluations: each distinct coached policy once (an open pour's by its arm, a metered one's by arm and goal)
-        evaluated: dict[tuple[float, int], dict] = {}
-        partial = goals[:-1]
-        for (goal, method), value in sorted(answers.items()):
-            if goal not in (partial[len(partial) // 2], goals[-1]) or method not in eval_methods:
-                continue  # the middle partial goal and the full goal are evaluated
-            key = (value, table.goal_key(goal))
-            name = f"{axis}{value:+.4g}" + ("" if key[1] == OPEN_GOAL else f"_{1000 * goal:g}g")
+        evaluated: dict[tuple[str, float, int], dict] = {}
+        for (goal, method), (value, t) in sorted(answers.items(), key=lambda kv: kv[0]):
+            if round(1000 * goal, 6) not in eval_goals_g or method not in eval_methods:
+                continue
+            key = (t.skill, value, t.goal_key(goal))
+            name = (f"{t.skill}_{t.axis}{value:+.4g}" if t is not partial_table else f"{t.axis}{value:+.4g}") + \
+                ("" if key[2] == OPEN_GOAL else f"_{1000 * goal:g}g")
             if key not in evaluated:
-                values = {(table.index, table.parameter): value}
+                values = {(t.index, t.parameter): value}
                 if args.pour == "metered":
-                    values.update(pour_goal_values(table.sequence, goal))
+                    values.update(pour_goal_values(t.sequence, goal))
                 folder = policy_with(policy, values, out / str(seed) / name, overwrite=True)
                 evaluated[key] = evaluate(folder, out / str(seed) / f"eval_{name}", suite=eval_suite,
                                           workers=args.workers, overwrite=True, progress=False, rollouts=False,
@@ -273,8 +298,8 @@ def main() -> int:
             pc = within(evaluated[key], goal)
             hits.setdefault(f"{method} {1000 * goal:g} g", []).append(pc)
             med = evaluated[key]["aggregated"]["median_transferred_g"]
-            print(f"demo seed {seed} goal {1000 * goal:g} g {method}: {skill} {arm_label(value, axis)}, {pc:.0f}% "
-                  f"of {args.episodes} eval episodes within +-5 g (median {med:.1f} g)")
+            print(f"demo seed {seed} goal {1000 * goal:g} g {method}: {t.skill} {arm_label(value, t.axis)}, {pc:.0f}% "
+                  f"of {args.episodes} eval episodes within +-5 g (median {med:.1f} g)", flush=True)
         middle = (lo + hi) / 2
         derived = goal_policy(both, middle, out / str(seed) / "between_policy", overwrite=True)
         info = evaluate(derived, out / str(seed) / "between_eval", suite=eval_suite, workers=args.workers,
@@ -282,7 +307,7 @@ def main() -> int:
         interpolated.append(within(info, middle))
         print(f"demo seed {seed} goal {1000 * middle:g} g interpolated between {1000 * lo:g} and {1000 * hi:g} g: "
               f"{interpolated[-1]:.0f}% within +-5 g (median {info['aggregated']['median_transferred_g']:.1f} g); "
-              f"{table.trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
+              f"{sum(t.trials_run for t in tables.values())} twin trials, {time.perf_counter() - t0:.0f} s")
     print()
     for check in checks:
         print(check)

@@ -236,6 +236,14 @@ def pour_goal_values(sequence, goal_kg: float) -> dict[tuple[int, str], float]:
     return {(i, POUR_GOAL): goal_kg for i in pour_skill_indices(sequence)}
 
 
+def pour_goal_kg(sequence) -> float | None:
+    """The goal (kg) the sequence's pour is metered to, or None for an open pour: what an eval scores the policy
+    against."""
+    goals = [sequence.skills[i].tunables[POUR_GOAL] for i in pour_skill_indices(sequence)
+             if POUR_GOAL in sequence.skills[i].tunables]
+    return float(goals[0]) if goals else None
+
+
 def with_pour_goal(sequence, goal_kg: float | None):
     """The sequence with every pour metered to `goal_kg`, or open (the tunable removed) for None."""
     for i in pour_skill_indices(sequence):

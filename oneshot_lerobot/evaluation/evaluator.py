@@ -105,6 +105,16 @@ def nominal_twin(policy_dir: Path):
     return cfg.validate()
 
 
+def _metered_goal_kg(policy_dir: Path) -> float | None:
+    """The goal (kg) the policy's pour is metered to (a coached policy's, or `oneshot eval --goal-g`'s), None for an
+    open pour or a folder without a skill sequence: the eval then also scores each episode against it."""
+    if not (policy_dir / pf.SKILL_SEQUENCE_FILE).is_file():
+        return None
+    from .coaching import pour_goal_kg
+
+    return pour_goal_kg(pf.read_skill_sequence(policy_dir))
+
+
 def _policy_mode(policy_dir: Path, mode: str | None) -> str:
     if mode is not None:
         if mode not in POLICY_MODES:
@@ -191,6 +201,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
             "nominal_target_xy_m": list(twin.target.position),
             "camera": {"width": twin.camera.width, "height": twin.camera.height},
             "rollouts": {"root": ROLLOUTS_DIR, "repo_id": repo_id} if rollouts else None,
+            "goal_kg": _metered_goal_kg(policy_dir),
         }
         info = eval_info([o.metrics for o in outcomes], final_videos, time.perf_counter() - t0, provenance)
         eval_meta = {

@@ -81,10 +81,25 @@ def per_episode_entry(m: EpisodeMetrics, video_path: str | None) -> dict[str, An
     }
 
 
-def aggregate(metrics: Sequence[EpisodeMetrics], eval_s: float) -> dict[str, Any]:
-    """LeRobot's aggregated keys (pc_success in percent), then medians of the task's metrics."""
+def within_goal(transferred_kg: float, spilled_kg: float, goal_kg: float) -> bool:
+    """A coached goal met by one episode: |transferred - goal| within the coaching band (+-5 g) and no more spilled
+    than success allows (ground truth). The eval's and the coaching benchmark's one rule."""
+    from ..constants import SUCCESS_MAX_SPILL_KG
+    from ..learning.bandit import GOAL_TOLERANCE_KG
+
+    return abs(transferred_kg - goal_kg) <= GOAL_TOLERANCE_KG and spilled_kg <= SUCCESS_MAX_SPILL_KG
+
+
+def aggregate(metrics: Sequence[EpisodeMetrics], eval_s: float, goal_kg: float | None = None) -> dict[str, Any]:
+    """LeRobot's aggregated keys (pc_success in percent), then medians of the task's metrics; for a policy whose pour
+    is metered to a goal, how many episodes met it."""
     n = len(metrics)
     ft_delivered = [m.ft_estimate.get("delivered_kg") for m in metrics if m.ft_estimate]
+    goal = {}
+    if goal_kg is not None:
+        hits = sum(within_goal(m.transferred_kg, m.spilled_kg, goal_kg) for m in metrics)
+        goal = {"goal_g": goal_kg * G_PER_KG, "n_within_goal": int(hits),
+                "pc_within_goal": 100.0 * hits / n if n else float("nan")}
     return {
         "avg_sum_reward": float(np.nanmean([m.sum_reward for m in metrics])) if n else float("nan"),
         "avg_max_reward": float(np.nanmean([m.max_reward for m in metrics])) if n else float("nan"),
@@ -100,6 +115,7 @@ def aggregate(metrics: Sequence[EpisodeMetrics], eval_s: float) -> dict[str, Any
         "median_effort_j": median_or_nan(m.effort_j for m in metrics),
         "median_duration_s": median_or_nan(m.duration_s for m in metrics),
         "n_skill_timeouts": int(sum(m.skill_timed_out for m in metrics)),
+        **goal,
     }
 
 
@@ -108,7 +124,7 @@ def eval_info(metrics: Sequence[EpisodeMetrics], video_paths: Sequence[str], eva
     """The whole `eval_info.json`."""
     metrics = sorted(metrics, key=lambda m: m.index)
     videos = {int(Path(p).stem.rsplit("_", 1)[-1]): p for p in video_paths}
-    agg = aggregate(metrics, eval_s)
+    agg = aggregate(metrics, eval_s, provenance.get("goal_kg"))
     lerobot_agg = {k: agg[k] for k in ("avg_sum_reward", "avg_max_reward", "pc_success", "n_episodes", "eval_s",
                                        "eval_ep_s")}
     return {
@@ -152,6 +168,13 @@ def summary_lines(info: dict[str, Any], out: Path | None = None) -> list[str]:
                          f"{'yes' if e['success'] else 'no ':>3}  {skills}")
     lines.append(f"  success rate {agg['pc_success']:.1f}% ({agg['n_success']}/{agg['n_episodes']}); success = "
                  f"{info['oneshot']['success_definition']}")
+    if agg.get("goal_g") is not None:
+        from ..learning.bandit import GOAL_TOLERANCE_KG
+
+        band_g, spill_g = GOAL_TOLERANCE_KG * G_PER_KG, _success_thresholds()[1] * G_PER_KG
+        lines.append(f"  goal {agg['goal_g']:g} g (the policy's metered pour): within +-{band_g:g} g with at most "
+                     f"{spill_g:g} g spilled in {agg['pc_within_goal']:.1f}% ({agg['n_within_goal']}/"
+                     f"{agg['n_episodes']})")
     lines.append(f"  median per episode: scooped {_fmt(agg['median_scooped_g'])} g, transferred "
                  f"{_fmt(agg['median_transferred_g'])} g, spilled {_fmt(agg['median_spilled_g'])} g, F/T-estimated "
                  f"delivered {_fmt(agg['median_ft_delivered_g'])} g, effort {_fmt(agg['median_effort_j'], 2)} J, "

@@ -290,7 +290,8 @@ def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
         f"    evaluate(Path({str(policy)!r}), Path({str(tmp_path / 'out')!r}), suite=suite, workers=2, videos=0,\n"
         "             progress=False, policy_factory=hold_factory)\n"
         "except KeyboardInterrupt:\n"
-        "    sys.exit(130)\n"
+        "    import os\n"
+        "    os._exit(130)  # as oneshot_lerobot.cli.run: CPython's own exit may turn a caught Ctrl-C into a SIGINT\n"
     )
     scratch = tmp_path / "scratch"  # the workers' own temporary folders (TMPDIR) where their episodes are written
     scratch.mkdir()
@@ -318,3 +319,28 @@ def test_the_ft_estimate_in_grams_keeps_its_flags_as_flags():
     ft = {"scooped_kg": 0.05, "delivered_kg": None, "lost_kg": 0.0011, "delivered_provisional": True}
     assert _ft_grams(ft) == {"scooped_g": 50.0, "delivered_g": None, "lost_g": 1.1, "delivered_provisional": True}
     assert _ft_grams({}) is None
+
+
+def test_an_eval_of_a_metered_policy_scores_each_episode_against_its_goal():
+    """A policy whose pour is metered to a goal (coached, or `--goal-g`) is scored against it as well: |transferred
+    - goal| within +-5 g and at most 10 g spilled, counted, and printed beside the success rate."""
+    from oneshot_lerobot.evaluation.metrics import EpisodeMetrics
+    from oneshot_lerobot.evaluation.report import eval_info, summary_lines
+
+    def episode(i: int, transferred_g: float, spilled_g: float) -> EpisodeMetrics:
+        return EpisodeMetrics(index=i, seed=i, n_balls=300, source_xy=(0.0, 0.0), target_xy=(0.0, 0.0),
+                              source_shift_m=(0.0, 0.0), target_shift_m=(0.0, 0.0), steps=10, duration_s=1.0,
+                              terminated=True, truncated=False, success=transferred_g >= 40, sum_reward=0.0,
+                              max_reward=0.0, initial_source_kg=1.2, scooped_kg=0.08,
+                              transferred_kg=transferred_g / 1000, spilled_kg=spilled_g / 1000, in_flight_kg=0.0,
+                              left_in_scoop_kg=0.05, effort_j=1.0)
+
+    runs = [episode(0, 24.7, 0.0), episode(1, 29.9, 0.0), episode(2, 30.2, 0.0), episode(3, 25.0, 12.0),
+            episode(4, 19.5, 0.0)]
+    info = eval_info(runs, [], 5.0, {"goal_kg": 0.025})
+    agg = info["aggregated"]
+    assert (agg["goal_g"], agg["n_within_goal"], agg["pc_within_goal"]) == (25.0, 2, 40.0)
+    assert "goal 25 g (the policy's metered pour): within +-5 g with at most 10 g spilled in 40.0% (2/5)" in \
+        "\n".join(summary_lines(info))
+    open_pour = eval_info(runs, [], 5.0, {"goal_kg": None})
+    assert "goal_g" not in open_pour["aggregated"] and "metered pour" not in "\n".join(summary_lines(open_pour))
