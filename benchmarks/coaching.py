@@ -23,12 +23,13 @@ Figures, each beside its goal:
    (containers moved up to +-5 cm, 270-330 balls): share with |transferred - G| <= 5 g and spilled <= 10 g (goal >=
    80%);
 3. the goal between the first and last partial goals by interpolation (`oneshot eval --goal-g`, from a policy
-   really coached at both): share within +-5 g (goal >= 70%).
-The F/T delivered error is benchmarks/ft_delivered.py's.
+   really coached at both): share within +-5 g (goal >= 70%);
+4. |F/T delivered - true delivered| over every coached eval episode (goals: median <= 2 g, p90 <= 4 g; also
+   benchmarks/ft_delivered.py's, over uncoached episodes).
 
 Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
       [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--pour metered|open]
-      [--eval-methods epsilon] [--bandit-only]
+      [--eval-methods epsilon] [--eval-goals-g 25 100] [--bandit-only]
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from oneshot_lerobot.learning.bandit import GOAL_TOLERANCE_KG as TOLERANCE_KG  #
 GOAL_TRIALS = 10
 GOAL_WITHIN_PC = 80.0
 GOAL_INTERPOLATED_PC = 70.0
+FT_MEDIAN_G, FT_P90_G = 2.0, 4.0  # |F/T delivered - true|: the issue's limits (one ball is 4.1 g)
 # the coached skill and axis per pour, for the partial goals and for the full goal
 INPUTS = {"metered": {"partial": ("unscoop", "pitch"), "full": ("scoop", "z")},
           "open": {"partial": ("scoop", "z"), "full": ("scoop", "z")}}
@@ -64,6 +66,17 @@ def within(eval_info: dict, goal_kg: float) -> float:
 
     ok = [within_goal(e["transferred_g"] / 1000, e["spilled_g"] / 1000, goal_kg) for e in eval_info["per_episode"]]
     return 100.0 * sum(ok) / max(len(ok), 1)
+
+
+def ft_errors_g(eval_info: dict) -> list[float]:
+    """|F/T delivered - true delivered| (g) per eval episode whose pour was weighed (the robot's own measure of what
+    it delivered, what the bandit's reward reads, against the twin's target container)."""
+    out = []
+    for e in eval_info["per_episode"]:
+        ft = (e.get("ft_estimate_g") or {}).get("delivered_g")
+        if ft is not None:
+            out.append(abs(ft - e["transferred_g"]))
+    return out
 
 
 class ArmTable:
@@ -203,6 +216,7 @@ def main() -> int:
     converged: dict[str, dict[str, list]] = {m: {f"{1000 * g:g}": [] for g in goals} for m in args.methods}
     hits: dict[str, list] = {}
     interpolated: list[float] = []
+    ft_errors: list[float] = []  # g, over every coached eval episode
     checks: list[str] = []
     memo_ok = True  # every real `oneshot coach` run saw the outcomes the bandits were replayed on
     for seed in args.seeds:
@@ -295,6 +309,7 @@ def main() -> int:
                 evaluated[key] = evaluate(folder, out / str(seed) / f"eval_{name}", suite=eval_suite,
                                           workers=args.workers, overwrite=True, progress=False, rollouts=False,
                                           videos=0).info
+                ft_errors.extend(ft_errors_g(evaluated[key]))
             pc = within(evaluated[key], goal)
             hits.setdefault(f"{method} {1000 * goal:g} g", []).append(pc)
             med = evaluated[key]["aggregated"]["median_transferred_g"]
@@ -305,6 +320,7 @@ def main() -> int:
         info = evaluate(derived, out / str(seed) / "between_eval", suite=eval_suite, workers=args.workers,
                         overwrite=True, progress=False, rollouts=False, videos=0).info
         interpolated.append(within(info, middle))
+        ft_errors.extend(ft_errors_g(info))
         print(f"demo seed {seed} goal {1000 * middle:g} g interpolated between {1000 * lo:g} and {1000 * hi:g} g: "
               f"{interpolated[-1]:.0f}% within +-5 g (median {info['aggregated']['median_transferred_g']:.1f} g); "
               f"{sum(t.trials_run for t in tables.values())} twin trials, {time.perf_counter() - t0:.0f} s")
@@ -325,9 +341,14 @@ def main() -> int:
     if interpolated:
         print(f"interpolated goal: within +-5 g, worst demo {min(interpolated):.0f}%, median "
               f"{float(np.median(interpolated)):.0f}% (goal >= {GOAL_INTERPOLATED_PC:g}%)")
+    if ft_errors:
+        print(f"F/T delivered vs true over {len(ft_errors)} coached eval episodes: median "
+              f"{float(np.median(ft_errors)):.2f} g (goal <= {FT_MEDIAN_G:g} g), p90 "
+              f"{float(np.percentile(ft_errors, 90)):.2f} g (goal <= {FT_P90_G:g} g), max {max(ft_errors):.2f} g")
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps({"pour": args.pour, "converged": converged, "within_pc": hits,
-                                                  "interpolated_pc": interpolated, "checks": checks}, indent=1))
+                                                  "interpolated_pc": interpolated, "checks": checks,
+                                                  "ft_error_g": ft_errors}, indent=1))
     if not memo_ok:
         print("the memoised outcomes differ from a real `oneshot coach` run: the bandit figures above are not valid")
         return 1
