@@ -100,8 +100,14 @@ class SkillGains:
     METER_FLICK_GROWTH: float = 1.3  # a flick that sent off less than METER_GROW_SHARE of what is left to go (or
     # less than half a ball, POUR_STALL_MASS) grows by this; one that sent off more than is left to go shrinks by it
     METER_GROW_SHARE: float = 0.25
-    METER_NEAR: float = 0.02  # kg (5 balls) still to go, within which the flicks start again from METER_FLICK_MIN
+    METER_NEAR: float = 0.02  # kg (5 balls) still to go, within which the flicks start again gentler
     METER_NEAR_GROWTH: float = 1.15  # and grow by this only after a flick that sent nothing
+    # ... from METER_FLICK_MIN; but a pour past METER_HURRY_SHARE of METER_TIMEOUT starts them again at
+    # METER_NEAR_RESTART of the last flick that sent balls off: the climb back from the smallest flick takes ~10
+    # flicks (5 s) of nothing, which ran 100 g pours out of time, while on a short pour the gentle climb shakes the
+    # balls to the lip so that they leave one or two at a time (restarting higher on every pour overshot more)
+    METER_HURRY_SHARE: float = 0.5
+    METER_NEAR_RESTART: float = 0.75
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
     METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
     METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
@@ -520,7 +526,7 @@ class Unscoop(Skill):
     floor's front is METER_LIP_ELEVATION above level, and then flicks: a short turn nose down and back sends off
     only the balls nearest the lip. After each flick the scoop is held still and weighed (the F/T, as before the
     pour). A flick that sent little grows, one that sent more than was left to go shrinks, and within METER_NEAR
-    of the goal the flicks start again from the gentlest. The pour ends once the goal has left to within
+    of the goal the flicks start again gentler (below what last sent balls off). The pour ends once the goal has left to within
     METER_STOP_SHORT, the scoop is empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
     keeping the rest, and is weighed."""
 
@@ -601,6 +607,7 @@ class Unscoop(Skill):
         self._flick_left = 0  # control steps of the current flick still to command
         self._meter_t = 0.0
         self._last_read: float | None = None  # kg, the payload read still after the last flick
+        self._sending_amplitude: float | None = None  # rad, the last flick that sent balls off
         self._lead_held = False  # this step holds the tracker's lead (`tracking`)
 
     def progress(self, ctx, state) -> float:
@@ -672,6 +679,8 @@ class Unscoop(Skill):
         if self._last_read is not None:
             sent = self._last_read - mass
             self.flick_log.append((self.flick_amplitude, sent))
+            if sent >= g.POUR_STALL_MASS:
+                self._sending_amplitude = self.flick_amplitude
             # near the goal a flick grows only while it sends nothing, and slowly: one ball too many is a miss
             little = g.POUR_STALL_MASS if self.near else max(g.POUR_STALL_MASS, g.METER_GROW_SHARE * to_go)
             if sent < little:
@@ -682,9 +691,11 @@ class Unscoop(Skill):
                 self.flick_amplitude = min(self.flick_amplitude * growth, g.METER_FLICK_MAX)
             elif sent > to_go:
                 self.flick_amplitude = max(self.flick_amplitude / g.METER_FLICK_GROWTH, g.METER_FLICK_MIN)
-        if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again from the gentlest flick
+        if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again gentler
             self.near = True
-            self.flick_amplitude = min(self.flick_amplitude, g.METER_FLICK_MIN)
+            hurry = self._meter_t >= g.METER_HURRY_SHARE * g.METER_TIMEOUT and self._sending_amplitude is not None
+            restart = g.METER_NEAR_RESTART * self._sending_amplitude if hurry else g.METER_FLICK_MIN
+            self.flick_amplitude = min(self.flick_amplitude, max(restart, g.METER_FLICK_MIN))
         self._last_read = mass
         self.still_mass = mass
         if to_go <= g.METER_STOP_SHORT or mass <= g.EMPTY_MAX_MASS or self._meter_t >= g.METER_TIMEOUT:
