@@ -288,3 +288,27 @@ def test_a_metered_pour_goal_is_stored_only_where_set_and_bounded():
     metered_pour.start(ctx, state, 0.0)
     assert metered_pour.goal_mass == 0.025 and open_pour.goal_mass == 0.0
     assert metered_pour.timeout(ctx) - open_pour.timeout(ctx) >= ctx.gains.METER_TIMEOUT
+
+
+@pytest.mark.parametrize("metering_s, hurried", [(1.0, False), (7.0, True)])
+def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(metering_s, hurried):
+    """Within METER_NEAR of the goal the flicks start again from the gentlest (the slow climb shakes the balls to the
+    lip one by one); a pour already past METER_HURRY_SHARE of its time starts them at METER_NEAR_RESTART of the last
+    flick that sent balls off (the climb from the gentlest ran 100 g pours out of time)."""
+    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+
+    gains = SkillGains()
+    ctx = _context()
+    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
+    pos, quat = pour.world_path(ctx)
+    pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
+    pour.phase, pour.before_mass, pour.flick_amplitude = METER, 0.100, 0.2
+    held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter(held, 0.100)  # the first still read: a flick is commanded
+    while pour._flick_left:
+        pour._meter(held, 0.100)
+    pour._meter_t = metering_s
+    pour._meter(held, 0.080)  # that flick sent 20 g: 5 g to go, within METER_NEAR
+    assert pour.near and pour.flick_log == [(0.2, pytest.approx(0.020))]
+    expected = gains.METER_NEAR_RESTART * 0.2 if hurried else gains.METER_FLICK_MIN
+    assert pour.flick_amplitude == pytest.approx(expected)
