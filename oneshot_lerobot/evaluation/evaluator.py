@@ -105,16 +105,6 @@ def nominal_twin(policy_dir: Path):
     return cfg.validate()
 
 
-def _metered_goal_kg(policy_dir: Path) -> float | None:
-    """The goal (kg) the policy's pour is metered to (a coached policy's, or `oneshot eval --goal-g`'s), None for an
-    open pour or a folder without a skill sequence: the eval then also scores each episode against it."""
-    if not (policy_dir / pf.SKILL_SEQUENCE_FILE).is_file():
-        return None
-    from .coaching import pour_goal_kg
-
-    return pour_goal_kg(pf.read_skill_sequence(policy_dir))
-
-
 def _policy_mode(policy_dir: Path, mode: str | None) -> str:
     if mode is not None:
         if mode not in POLICY_MODES:
@@ -137,6 +127,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     import functools
 
     from .. import __version__
+    from .coaching import pour_goal_kg
     from .replay import REPLAY_META_KEY, replay_meta
     from .report import EVAL_INFO_FILE, PLOT_FILE, eval_info, plot_metrics
     from .rollout_dataset import EVAL_META_FILE, NO_SKILL, merge_rollouts, skill_vocabulary
@@ -162,7 +153,11 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
     runner = RunnerConfig(backend, workers, ray_address)
     effective_mode = _policy_mode(policy_dir, mode)
     twin = nominal_twin(policy_dir)
-    seq_names = pf.skill_names(policy_dir) if (policy_dir / pf.SKILL_SEQUENCE_FILE).is_file() else []
+    sequence = pf.read_skill_sequence(policy_dir) if (policy_dir / pf.SKILL_SEQUENCE_FILE).is_file() else None
+    seq_names = sequence.names if sequence is not None else []
+    # the goal (kg) the policy's pour is metered to (a coached policy's, or `oneshot eval --goal-g`'s): each episode
+    # is also scored against it; None for an open pour or a folder without a skill sequence
+    goal_kg = pour_goal_kg(sequence) if sequence is not None else None
     vocab = tuple(skill_vocabulary([*seq_names, *RUNTIME_PHASES]))
     if policy_factory is None:
         policy_factory = functools.partial(load_oneshot_policy, str(policy_dir.resolve()), mode)
@@ -201,7 +196,7 @@ def evaluate(policy: str | Path, out: str | Path, *, suite: EvalSuite | None = N
             "nominal_target_xy_m": list(twin.target.position),
             "camera": {"width": twin.camera.width, "height": twin.camera.height},
             "rollouts": {"root": ROLLOUTS_DIR, "repo_id": repo_id} if rollouts else None,
-            "goal_kg": _metered_goal_kg(policy_dir),
+            "goal_kg": goal_kg,
         }
         info = eval_info([o.metrics for o in outcomes], final_videos, time.perf_counter() - t0, provenance)
         eval_meta = {
