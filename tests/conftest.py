@@ -15,6 +15,16 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_FIXTURES = REPO_ROOT.parent / "shared" / "fixtures"
 
 
+def sigint_as_in_a_terminal() -> None:
+    """`preexec_fn` for a child that a test sends Ctrl-C (SIGINT): as a terminal's child, SIGINT neither blocked nor
+    ignored. A shell starts background jobs with SIGINT ignored and children inherit that, so a suite run from one
+    (nohup, `&`, some CI runners) would otherwise see the child carry on as if no Ctrl-C had come."""
+    import signal
+
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def small_config(**changes):
     """A twin with 40 balls and a 160x120 camera; everything else as the real cell."""
     from oneshot_lerobot.twin.config import CameraConfig, TwinConfig

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, sigint_as_in_a_terminal
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 
@@ -66,7 +66,8 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     out = tmp_path / "demo"
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([*ONESHOT, "record", "--out", str(out), "--format", "mcap", "--quiet", "--balls", "30"],
-                            cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=REPO_ROOT, env=env, preexec_fn=sigint_as_in_a_terminal, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline and not any(".partial" in p.name for p in tmp_path.iterdir()):
         time.sleep(0.05)
@@ -116,11 +117,7 @@ def test_a_caught_ctrl_c_exits_130_even_after_it_passed_through_a_nested_pyrun_s
         "cli.run()\n"
     )
 
-    def default_sigint() -> None:  # as a terminal's child: SIGINT neither blocked nor ignored
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
-        signal.signal(signal.SIGINT, signal.SIG_DFL)
-
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=REPO_ROOT,
-                          preexec_fn=default_sigint, timeout=120)
+                          preexec_fn=sigint_as_in_a_terminal, timeout=120)
     assert proc.returncode == 130, (proc.returncode, proc.stderr[-2000:])
     assert "interrupted" in proc.stderr

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from oneshot_lerobot.bags.writer import BagWriter
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, sigint_as_in_a_terminal
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 S = 1_000_000_000
@@ -154,7 +154,8 @@ def test_ctrl_c_leaves_nothing(tmp_path):
     out = tmp_path / "ds"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen([*ONESHOT, "convert", str(bag), "--recipe", str(recipe), "--out", str(out), "--quiet"],
-                            cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=REPO_ROOT, env=env, preexec_fn=sigint_as_in_a_terminal, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
 
     def writing() -> bool:

@@ -22,7 +22,7 @@ from oneshot_lerobot.bags.discover import expand_bags
 from oneshot_lerobot.bags.recipe import parse_recipe
 from oneshot_lerobot.bags.writer import BagWriter
 from oneshot_lerobot.parallel import RunnerConfig
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, sigint_as_in_a_terminal
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 S = 1_000_000_000
@@ -143,7 +143,8 @@ def _start(tmp_path: Path, recipe_file: Path, *extra: str) -> tuple[subprocess.P
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen([*ONESHOT, "convert", *map(str, _long_bags(tmp_path)), "--recipe", str(recipe_file),
                              "--out", str(out), "--quiet", "--workers", "2", *extra], cwd=REPO_ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            preexec_fn=sigint_as_in_a_terminal, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     deadline = time.time() + 120
     while time.time() < deadline and _no_partials(tmp_path) and proc.poll() is None:
         time.sleep(0.05)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, sigint_as_in_a_terminal
 
 ONESHOT = [sys.executable, "-m", "oneshot_lerobot.cli"]
 TRIALS = 3
@@ -181,7 +181,8 @@ def test_ctrl_c_during_coaching_leaves_the_policy_untouched_and_nothing_at_out(p
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([*ONESHOT, "coach", "--policy", str(policy), "--out", str(out), "--goal-g", "8",
                              "--trials", "6", "--suite", str(suite)], cwd=REPO_ROOT, env=env,
-                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            start_new_session=True, preexec_fn=sigint_as_in_a_terminal, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
     deadline = time.time() + 300
     seen = b""
     while time.time() < deadline and b"coach:" not in seen:  # the progress bar is up: the trials have begun

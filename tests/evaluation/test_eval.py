@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, sigint_as_in_a_terminal
 from tests.evaluation import (
     NOMINAL_SOURCE,
     NOMINAL_TARGET,
@@ -297,7 +297,8 @@ def test_ctrl_c_stops_the_workers_and_leaves_nothing(tmp_path):
     scratch.mkdir()
     env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "SVT_LOG": "1", "TMPDIR": str(scratch)}
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO_ROOT, env=env, start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            preexec_fn=sigint_as_in_a_terminal, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     deadline = time.time() + 120
     while time.time() < deadline and len(list(scratch.glob("oneshot-episode-*/part"))) < 2:
         time.sleep(0.2)
