@@ -22,6 +22,7 @@ Gains and limits are named, with units, in `SkillGains`; a policy's config can o
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -89,6 +90,11 @@ class SkillGains:
     POUR_STALL_MASS: float = 0.002  # kg (half a ball)
     POUR_WEIGH_TIME: float = 0.5  # s the tool is held still before and after the pour so the F/T reads its payload
     POUR_WEIGH_TIMEOUT: float = 1.5  # s at most spent waiting for each of those still reads
+    WEIGH_SETTLE_WINDOW: float = 0.1  # s: a still read of the payload counts once the reading has changed by at
+    WEIGH_SETTLE_MASS: float = 0.0005  # kg (an eighth of a ball) at most over this window. A tool slow enough to
+    # count as still reads its deceleration, and balls still rolling in the scoop after a flick or the return read
+    # 2-3.5 g off: the metered pour took them for balls still to go and flicked once more (and overshot), and the
+    # F/T's delivered quantity was 3 g heavy
     # The metered pour (`unscoop.pour_goal`): steel balls leave an open-front scoop all at once once its floor
     # passes level, but a short flick nose down and back, at a tilt just short of that, sends off only the balls
     # nearest the lip (on the twin 0-3 balls a flick of 0.05-0.1 rad, 10-45 g one of 0.15 rad)
@@ -102,16 +108,21 @@ class SkillGains:
     METER_GROW_SHARE: float = 0.25
     METER_NEAR: float = 0.02  # kg (5 balls) still to go, within which the flicks start again gentler
     METER_NEAR_GROWTH: float = 1.15  # and grow by this only after a flick that sent nothing
-    # ... from METER_FLICK_MIN; but a pour past METER_HURRY_SHARE of METER_TIMEOUT starts them again at
-    # METER_NEAR_RESTART of the last flick that sent balls off: the climb back from the smallest flick takes ~10
-    # flicks (5 s) of nothing, which ran 100 g pours out of time, while on a short pour the gentle climb shakes the
-    # balls to the lip so that they leave one or two at a time (restarting higher on every pour overshot more)
+    # ... from METER_FLICK_MIN; but they start again at METER_NEAR_RESTART of the last flick that sent balls off
+    # where the climb back to it from METER_FLICK_MIN would take more than METER_NEAR_CLIMB_MAX flicks (a payload
+    # that has thinned needs large flicks: 91 g of a 100 g pour had left at 0.25 rad, and the climb from 0.03 rad
+    # ran the pour out of time with 64 g still in the scoop), or where the pour is past METER_HURRY_SHARE of
+    # METER_TIMEOUT. On a short pour of a full scoop the gentle climb shakes the balls to the lip so that they leave
+    # one or two at a time (restarting higher on every pour overshot more)
     METER_HURRY_SHARE: float = 0.5
     METER_NEAR_RESTART: float = 0.75
+    METER_NEAR_CLIMB_MAX: int = 6  # flicks (about 3 s)
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
     METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
     METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
-    METER_READ_TIME: float = 0.25  # s the scoop is held still after a flick before the F/T is read
+    METER_READ_TIME: float = 0.25  # s the scoop is held still after a flick before the F/T is read, and then until
+    # the reading has settled (WEIGH_SETTLE_MASS), or METER_READ_MAX has passed
+    METER_READ_MAX: float = 0.6  # s
     METER_STOP_SHORT: float = 0.004  # kg: the pour ends once the F/T says no more than this is left to go: less
     # than one ball (4.1 g), so the last flick never has to send off a fraction of one
     METER_TIMEOUT: float = 12.0  # s of flicking at most: then the pour ends with what it delivered
@@ -525,9 +536,10 @@ class Unscoop(Skill):
     scoop all at once once its floor passes level, so a tilt alone cannot stop part way. It tilts only until the
     floor's front is METER_LIP_ELEVATION above level, and then flicks: a short turn nose down and back sends off
     only the balls nearest the lip. After each flick the scoop is held still and weighed (the F/T, as before the
-    pour). A flick that sent little grows, one that sent more than was left to go shrinks, and within METER_NEAR
-    of the goal the flicks start again gentler (below what last sent balls off). The pour ends once the goal has left to within
-    METER_STOP_SHORT, the scoop is empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
+    pour) once the reading has settled: balls still rolling in the scoop read heavy. A flick that sent little grows,
+    one that sent more than was left to go shrinks, and within METER_NEAR of the goal the flicks start again gentler
+    (below what last sent balls off). The pour ends once the goal has left to within METER_STOP_SHORT, the scoop is
+    empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
     keeping the rest, and is weighed."""
 
     name = POUR_SKILL
@@ -607,6 +619,9 @@ class Unscoop(Skill):
         self._flick_left = 0  # control steps of the current flick still to command
         self._meter_t = 0.0
         self._last_read: float | None = None  # kg, the payload read still after the last flick
+        # kg, the payload over the last WEIGH_SETTLE_WINDOW (and the step now)
+        self._recent: deque[float] = deque(maxlen=self._settle_samples(ctx))
+        self._back_for = 0.0  # s held at the end pose (a metered pour: its start) after the return
         self._sending_amplitude: float | None = None  # rad, the last flick that sent balls off
         self._lead_held = False  # this step holds the tracker's lead (`tracking`)
 
@@ -620,18 +635,32 @@ class Unscoop(Skill):
             return None
         return max(self.before_mass - self.after_mass, 0.0)
 
-    def _weighed(self, ctx) -> bool:
-        return ctx.payload.still_for >= ctx.gains.POUR_WEIGH_TIME
+    def _settled(self, ctx) -> bool:
+        """The payload reading changed by at most WEIGH_SETTLE_MASS over the last WEIGH_SETTLE_WINDOW."""
+        window = self._settle_samples(ctx)
+        return len(self._recent) == window and max(self._recent) - min(self._recent) <= ctx.gains.WEIGH_SETTLE_MASS
+
+    @staticmethod
+    def _settle_samples(ctx) -> int:
+        return max(int(round(ctx.gains.WEIGH_SETTLE_WINDOW / ctx.dt)), 1) + 1
+
+    def _weighed(self, ctx, held: float) -> bool:
+        """A still read before or after the pour: the tool still and held at the pose for POUR_WEIGH_TIME (a slow
+        arrival counts as still while it decelerates), and the reading settled or held POUR_WEIGH_TIMEOUT."""
+        g = ctx.gains
+        return (ctx.payload.still_for >= g.POUR_WEIGH_TIME and held >= g.POUR_WEIGH_TIME
+                and (self._settled(ctx) or held >= g.POUR_WEIGH_TIMEOUT))
 
     def step(self, ctx, state):
         g = ctx.gains
         mass = ctx.payload.mass
         self.phase_t += ctx.dt
+        self._recent.append(mass)
         self._lead_held = False
         last = len(self.path_pos) - 1.0
         rate = last * ctx.dt / self.duration
         if self.phase == WEIGH_BEFORE:  # held at the start until the F/T reads the payload still
-            if self._weighed(ctx) or self.phase_t >= g.POUR_WEIGH_TIMEOUT:
+            if self._weighed(ctx, self.phase_t) or self.phase_t >= g.POUR_WEIGH_TIMEOUT:
                 self.before_mass = mass
                 self.phase, self.phase_t = TILT, 0.0
         elif self.phase == TILT:
@@ -672,7 +701,9 @@ class Unscoop(Skill):
         if self._flick_left > 0:
             self._flick_left -= 1
             return
-        if ctx.payload.still_for < g.METER_READ_TIME:
+        if ctx.payload.still_for < g.METER_READ_TIME or self._meter_t < g.METER_READ_TIME:
+            return
+        if not self._settled(ctx) and ctx.payload.still_for < g.METER_READ_MAX:
             return
         delivered = max(self.before_mass - mass, 0.0) if self.before_mass is not None else 0.0
         to_go = self.goal_mass - delivered
@@ -693,8 +724,12 @@ class Unscoop(Skill):
                 self.flick_amplitude = max(self.flick_amplitude / g.METER_FLICK_GROWTH, g.METER_FLICK_MIN)
         if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again gentler
             self.near = True
-            hurry = self._meter_t >= g.METER_HURRY_SHARE * g.METER_TIMEOUT and self._sending_amplitude is not None
-            restart = g.METER_NEAR_RESTART * self._sending_amplitude if hurry else g.METER_FLICK_MIN
+            restart = g.METER_FLICK_MIN
+            if self._sending_amplitude is not None:
+                higher = g.METER_NEAR_RESTART * self._sending_amplitude
+                climb = math.log(max(higher, g.METER_FLICK_MIN) / g.METER_FLICK_MIN) / math.log(g.METER_NEAR_GROWTH)
+                if climb > g.METER_NEAR_CLIMB_MAX or self._meter_t >= g.METER_HURRY_SHARE * g.METER_TIMEOUT:
+                    restart = higher
             self.flick_amplitude = min(self.flick_amplitude, max(restart, g.METER_FLICK_MIN))
         self._last_read = mass
         self.still_mass = mass
@@ -735,8 +770,9 @@ class Unscoop(Skill):
         """Poured (empty, or the payload stopped falling at the tilt, or a metered pour's goal left), back at the end
         pose (a metered pour: back at its start, the way it came), and weighed still."""
         back = self.u <= 0.0 if self.goal_mass > 0 else self.u >= len(self.path_pos) - 1
-        done = (self.phase == RETURN and (self.emptied or self.stalled) and back
-                and self.within_tolerance(ctx, error) and self._weighed(ctx))
+        there = self.phase == RETURN and back and self.within_tolerance(ctx, error)
+        self._back_for = self._back_for + ctx.dt if there else 0.0
+        done = there and (self.emptied or self.stalled) and self._weighed(ctx, self._back_for)
         if done:
             self.after_mass = ctx.payload.mass
         return done

@@ -290,11 +290,13 @@ def test_a_metered_pour_goal_is_stored_only_where_set_and_bounded():
     assert metered_pour.timeout(ctx) - open_pour.timeout(ctx) >= ctx.gains.METER_TIMEOUT
 
 
-@pytest.mark.parametrize("metering_s, hurried", [(1.0, False), (7.0, True)])
-def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(metering_s, hurried):
+@pytest.mark.parametrize("sending_rad, metering_s, hurried", [(0.06, 1.0, False), (0.06, 7.0, True),
+                                                             (0.2, 1.0, True)])
+def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(sending_rad, metering_s, hurried):
     """Within METER_NEAR of the goal the flicks start again from the gentlest (the slow climb shakes the balls to the
-    lip one by one); a pour already past METER_HURRY_SHARE of its time starts them at METER_NEAR_RESTART of the last
-    flick that sent balls off (the climb from the gentlest ran 100 g pours out of time)."""
+    lip one by one); a pour already past METER_HURRY_SHARE of its time, or one whose last sending flick is so large
+    that the climb back would take more than METER_NEAR_CLIMB_MAX flicks, starts them at METER_NEAR_RESTART of that
+    flick (the climb from the gentlest ran 100 g pours out of time)."""
     from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
 
     gains = SkillGains()
@@ -302,13 +304,45 @@ def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time
     pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
     pos, quat = pour.world_path(ctx)
     pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
-    pour.phase, pour.before_mass, pour.flick_amplitude = METER, 0.100, 0.2
+    pour.phase, pour.before_mass, pour.flick_amplitude = METER, 0.100, sending_rad
     held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter_t = gains.METER_READ_TIME
     pour._meter(held, 0.100)  # the first still read: a flick is commanded
     while pour._flick_left:
         pour._meter(held, 0.100)
     pour._meter_t = metering_s
     pour._meter(held, 0.080)  # that flick sent 20 g: 5 g to go, within METER_NEAR
-    assert pour.near and pour.flick_log == [(0.2, pytest.approx(0.020))]
-    expected = gains.METER_NEAR_RESTART * 0.2 if hurried else gains.METER_FLICK_MIN
+    assert pour.near and pour.flick_log == [(sending_rad, pytest.approx(0.020))]
+    expected = gains.METER_NEAR_RESTART * sending_rad if hurried else gains.METER_FLICK_MIN
     assert pour.flick_amplitude == pytest.approx(expected)
+
+
+def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
+    """Balls still rolling in the scoop after a flick, or a tool slow enough to count as still while it decelerates,
+    read grams off: a still read (the metered pour's after each flick, the weighings before and after the pour) waits
+    until the reading has changed by at most WEIGH_SETTLE_MASS over WEIGH_SETTLE_WINDOW, and, before and after the
+    pour, until the tool has been held at the pose for POUR_WEIGH_TIME; or until its time is up."""
+    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+
+    gains = SkillGains()
+    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
+    started = _context()
+    pos, quat = pour.world_path(started)
+    pour.start(started, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
+    window = int(round(gains.WEIGH_SETTLE_WINDOW * FPS)) + 1
+    still = gains.METER_READ_TIME + 1 / FPS  # past the read time, short of METER_READ_MAX
+    ctx = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=still))
+    pour.phase, pour.before_mass, pour._meter_t = METER, 0.100, 1.0
+    pour._recent = [0.100, 0.099, 0.098][:window] + [0.097] * max(window - 3, 0)  # still falling: 3 g in the window
+    pour._meter(ctx, 0.097)
+    assert pour._last_read is None and pour._flick_left == 0  # not read: no decision, no flick
+    pour._recent = [0.0970] * window
+    pour._meter(ctx, 0.097)
+    assert pour._last_read == 0.097 and pour._flick_left > 0  # read, and the next flick commanded
+    unsettled = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=2.0))
+    pour._recent = ([0.100, 0.097] * window)[:window]
+    assert not pour._weighed(unsettled, held=gains.POUR_WEIGH_TIME)  # still for long, but the reading moves
+    assert pour._weighed(unsettled, held=gains.POUR_WEIGH_TIMEOUT)  # ... until the time is up
+    pour._recent = [0.097] * window
+    assert pour._weighed(unsettled, held=gains.POUR_WEIGH_TIME)
+    assert not pour._weighed(unsettled, held=gains.POUR_WEIGH_TIME / 2)  # arrived just now: it may still decelerate
