@@ -57,6 +57,7 @@ FT_MEDIAN_G, FT_P90_G = 2.0, 4.0  # |F/T delivered - true|: the issue's limits (
 INPUTS = {"metered": {"partial": ("unscoop", "pitch"), "full": ("scoop", "z")},
           "open": {"partial": ("scoop", "z"), "full": ("scoop", "z")}}
 OPEN_GOAL = -1  # the arm table's goal key of an open pour (its outcomes do not depend on the goal)
+OUTCOME_FIELDS = 4  # an arm table's outcome: F/T delivered, true delivered, spilled, F/T carried
 
 
 def within(eval_info: dict, goal_kg: float) -> float:
@@ -80,8 +81,9 @@ def ft_errors_g(eval_info: dict) -> list[float]:
 
 
 class ArmTable:
-    """The outcome of every (bed, goal, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg). An
-    open pour's outcomes do not depend on the goal (key OPEN_GOAL); a metered pour's do (its pour_goal)."""
+    """The outcome of every (bed, goal, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg, F/T
+    carried kg or None). An open pour's outcomes do not depend on the goal (key OPEN_GOAL); a metered pour's do (its
+    pour_goal)."""
 
     def __init__(self, folder: Path, suite, workers: int, pour: str, skill: str, axis: str,
                  cache: Path | None = None) -> None:
@@ -105,8 +107,9 @@ class ArmTable:
         self.cache = cache  # a JSON of the outcomes so far: a re-run (e.g. another method) replays them
         if cache is not None and cache.is_file():
             saved = json.loads(cache.read_text())
-            self.uncoached = {int(k): tuple(v) for k, v in saved["uncoached"].items()}
-            self.outcomes = {(int(b), int(g), float(a)): tuple(v) for b, g, a, *v in saved["outcomes"]}
+            if all(len(v) == OUTCOME_FIELDS for v in saved["uncoached"].values()):  # else: from before carried
+                self.uncoached = {int(k): tuple(v) for k, v in saved["uncoached"].items()}
+                self.outcomes = {(int(b), int(g), float(a)): tuple(v) for b, g, a, *v in saved["outcomes"]}
 
     def goal_key(self, goal_kg: float) -> int:
         return round(goal_kg * 1e6) if self.pour == "metered" else OPEN_GOAL  # mg
@@ -125,10 +128,11 @@ class ArmTable:
                          pour_goal_kg=goal / 1e6 if goal != OPEN_GOAL else None)
 
     @staticmethod
-    def _outcome(result) -> tuple[float, float, float]:
-        from oneshot_lerobot.evaluation.coaching import delivered_kg
+    def _outcome(result) -> tuple[float, float, float, float | None]:
+        from oneshot_lerobot.evaluation.coaching import carried_kg, delivered_kg
 
-        return delivered_kg(result), float(result.masses.get("target", 0.0)), float(result.masses.get("spilled", 0.0))
+        return (delivered_kg(result), float(result.masses.get("target", 0.0)),
+                float(result.masses.get("spilled", 0.0)), carried_kg(result))
 
     def capture(self, beds: list[int]) -> None:
         """The uncoached trial of each bed (an open pour), saving the twin at the coached skill's start."""
@@ -168,6 +172,7 @@ def main() -> int:
         CoachInput,
         coach,
         coach_seed,
+        coached_quantity,
         goal_policy,
         policy_with,
         pour_goal_values,
@@ -247,8 +252,9 @@ def main() -> int:
                 else:  # what a person watching the uncoached trial says: more (down) or less (up)
                     direction = "down" if table.uncoached[bed][1] < goal else "up"
                 arms = coach_arms(table.axis, direction)
+                quantity = coached_quantity(table.sequence, table.index, goal if args.pour == "metered" else None)
                 for method in args.methods:
-                    bandits.append(CoachBandit(arms, goal, method, seed=cs,
+                    bandits.append(CoachBandit(arms, goal, method, seed=cs, quantity=quantity,
                                                order=expected_order(table.skill, table.axis, direction)))
                     tags.append((cs, bed, goal, method, arms, table))
 
@@ -259,7 +265,7 @@ def main() -> int:
                 for (i, _), o in zip(mine, t.get([(tags[i][1], t.goal_key(tags[i][2]), tags[i][4][arm])
                                                   for i, arm in mine])):
                     got[i] = o
-            return [got[i][:2] for i, _ in batch]
+            return [(got[i][0], got[i][1], got[i][3]) for i, _ in batch]
 
         histories = simulate(bandits, args.trials, outcomes)
         answers: dict[tuple[float, str], tuple[float, ArmTable]] = {}  # (goal, method) -> the coached arm
@@ -271,7 +277,9 @@ def main() -> int:
             tried = table.outcomes[(bed, table.goal_key(goal), arms[bandit.greedy()])]  # a tried arm answers
             print(f"demo seed {seed} coach seed {cs} goal {1000 * goal:g} g {method}: converged after {c} trials, "
                   f"answer {table.skill} {arm_label(arms[bandit.greedy()], table.axis)} delivering "
-                  f"{1000 * tried[1]:.1f} g (uncoached {1000 * table.uncoached[bed][1]:.1f} g)", flush=True)
+                  f"{1000 * tried[1]:.1f} g" + (f", carrying {1000 * tried[3]:.1f} g to the pour"
+                                                 if bandit.quantity == "carried" and tried[3] is not None else "") +
+                  f" (uncoached {1000 * table.uncoached[bed][1]:.1f} g)", flush=True)
         trials_run = sum(t.trials_run for t in tables.values())
         if args.bandit_only:
             print(f"demo seed {seed}: {trials_run} twin trials, {time.perf_counter() - t0:.0f} s")

@@ -45,7 +45,7 @@ def cause(episode: dict, goal_kg: float) -> str:
         return "within"
     if spilled > SUCCESS_MAX_SPILL_KG:
         return "spilled"
-    carried = (episode.get("ft_estimate_g") or {}).get("scooped_g")
+    carried = (episode.get("ft_estimate_g") or {}).get("carried_g")
     if carried is not None and carried / G_PER_KG < goal_kg - GOAL_TOLERANCE_KG:
         return "carried less"
     if transferred > goal_kg + GOAL_TOLERANCE_KG:
@@ -71,7 +71,7 @@ def main() -> int:
         if not goal:
             continue  # an open pour: no goal to miss
         for e in info["per_episode"]:
-            carried = (e.get("ft_estimate_g") or {}).get("scooped_g")
+            carried = (e.get("ft_estimate_g") or {}).get("carried_g")
             flicks = pour_of(e).get("flicks") or []
             rows.append({"eval": f.parent, "goal_g": goal * G_PER_KG, "cause": cause(e, goal),
                          "share": goal * G_PER_KG / carried if carried else None,

@@ -453,8 +453,11 @@ def _coach_interactively(policy: str, out: Path, request, run: dict, *, overwrit
     refuse_existing(out, overwrite=overwrite, what="policy folder")
 
     def between(bandit, row, trials_left: int):
-        print(f"robot: trial {row['trial'] + 1}: I delivered {1000 * row['delivered_kg']:.1f} g; the goal is "
-              f"{1000 * request.goal_kg:g} g")
+        carried = (f" of the {1000 * row['carried_kg']:.1f} g I carried to the pour (I aim to carry "
+                   f"{1000 * bandit.target_kg:.0f} +-{1000 * bandit.band_kg:.0f} g)"
+                   if bandit.quantity == "carried" and row.get("carried_kg") is not None else "")
+        print(f"robot: trial {row['trial'] + 1}: I delivered {1000 * row['delivered_kg']:.1f} g{carried}; the goal "
+              f"is {1000 * request.goal_kg:g} g")
         return _next_input(current, trials_left) if trials_left > 0 else None
 
     runs: list[Path] = []

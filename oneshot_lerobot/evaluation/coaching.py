@@ -11,7 +11,9 @@ A coaching of policy P into P2:
    is reused, its row saying `same_as_trial`, its episode stored again); `full_trials=True`: every trial a full
    episode on its own bed, as a real robot would;
 3. the reward comes from what the wrist F/T weighed: the payload held still before the pour minus after it (the
-   unscoop's two still reads); the twin's masses only score (`truth_delivered_kg`);
+   unscoop's two still reads); for a skill coached ahead of a metered pour (the scoop), the payload held still
+   before the pour, aimed at a band above the goal (`coached_quantity`, `learning.bandit.carry_band`); the twin's
+   masses only score (`truth_delivered_kg`);
 4. P2: P's files with the greedy arm set, `qtables/coach_<skill>_<axis>.{npz,json}` (the bandit's values per arm),
    `coach/rollouts` (a LeRobot v3.0 dataset, one episode per trial, the records in `meta/coach.json`), the plots
    (`coach/rewards.png`: expected reward per arm over trials; `coach/delivered.png`: grams per trial and the goal
@@ -74,7 +76,8 @@ STEEL_DENSITY = 7850.0  # kg/m^3
 GOAL_MATCH_KG = 1e-9  # two goals this close are the same goal
 ANSWER_RULE = {  # how the coached arm follows from the table (`CoachBandit.greedy`), stored with it
     "epsilon": "the tried arm of the highest value (first of a tie); an untried arm's 0 only steers the search",
-    "model": "the tried arm whose mean F/T-delivered quantity came nearest the goal; the fit only steers the search"}
+    "model": "the tried arm whose mean F/T-measured quantity (delivered, or carried to a metered pour) came nearest "
+             "its target; the fit only steers the search"}
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,9 @@ class CoachResult:
             f"coaching: goal {c['goal_g']:g} g, {c['skill']} on {c['axis']} {c['direction']}, {r['method']}, "
             f"{r['trials']} {'full' if r['full_trials'] else 'branched'} trials",
             f"answer: {c['axis']} offset {arm_label(r['arms'][best], c['axis'])} (arm {best}); its trials delivered "
-            f"{r['greedy_delivered_g']} g by the F/T",
+            f"{r['greedy_delivered_g']} g by the F/T" + (
+                f", carrying {r['greedy_carried_g']} g to the metered pour (aimed at {r['target_g']:g} +-"
+                f"{r['band_g']:g} g)" if r.get("quantity") == "carried" else ""),
             *([advice] if (advice := unmet_goal_advice(r)) else []),
             f"{convergence_line(r)}; wall {r['wall_s']:.0f} s",
             f"policy folder: {self.out} (table {self.out / pf.QTABLES_DIR / (r['qtable'] + '.json')})",
@@ -285,6 +290,20 @@ def delivered_kg(result) -> float:
     return float(value) if value is not None else 0.0
 
 
+def carried_kg(result) -> float | None:
+    """What the F/T weighed the scoop carrying to the pour (kg: the payload held still before it); None where the
+    trial never reached the pour."""
+    value = result.ft_estimate.get("carried_kg")
+    return float(value) if value is not None else None
+
+
+def coached_quantity(sequence, index: int, pour_goal: float | None) -> str:
+    """What the bandit's reward reads for coaching skill `index` (`learning.bandit.QUANTITIES`): the carried payload
+    for a skill ahead of a metered pour (the pour then delivers the goal of it), else the delivered quantity."""
+    pours = pour_skill_indices(sequence)
+    return "carried" if pour_goal is not None and pours and index < min(pours) else "delivered"
+
+
 def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: int = DEFAULT_COACH_TRIALS,
           method: str = "epsilon", seed: int = 0, full_trials: bool = False, suite: EvalSuite | None = None,
           runner: RunnerConfig | None = None, settings: BanditSettings | None = None, overwrite: bool = False,
@@ -313,8 +332,9 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     pour_goal = request.goal_kg if pour == "metered" else None
     settings = settings or BanditSettings()
     arms = coach_arms(request.axis, request.direction)
+    quantity = coached_quantity(sequence, index, pour_goal)
     bandit = CoachBandit(arms, request.goal_kg, method, settings, seed,
-                         expected_order(request.skill, request.axis, request.direction))
+                         expected_order(request.skill, request.axis, request.direction), quantity)
     suite = suite or load_suite()
     twin = nominal_twin(folder)
     runner = runner or RunnerConfig()
@@ -357,7 +377,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                                             f"{s['skill']} {s['outcome']}" for s in result.skills))
             delivered = delivered_kg(result)
             truth = float(result.masses.get("target", 0.0))
-            record = CoachTrial(t, arm, delivered)
+            record = CoachTrial(t, arm, delivered, carried_kg(result))
             reward = bandit.update(record)
             greedy_history.append(bandit.greedy())
             value_history.append(bandit.values.tolist())
@@ -399,11 +419,14 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
     report = {
         "format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin, "out": str(publish_as),
         "input": request.to_json(), "method": method, "trials": trials, "full_trials": full_trials, "seed": seed,
-        "pour": pour,
+        "pour": pour, "quantity": quantity, "target_g": round(1000 * bandit.target_kg, 3),
+        "band_g": round(1000 * bandit.band_kg, 3),
         "skill_index": index, "parameter": parameter, "unit": spec.tunable(parameter).unit, "arms": list(arms),
         "settings": settings.to_json(), "tolerance_g": 1000 * settings.tolerance_kg,
         "greedy_arm": greedy, "greedy_value": tuned_value,
         "greedy_delivered_g": [round(1000 * r["delivered_kg"], 1) for r in rows if r["arm"] == greedy],
+        "greedy_carried_g": [None if r["carried_kg"] is None else round(1000 * r["carried_kg"], 1) for r in rows
+                             if r["arm"] == greedy],
         "converged_trial": converged_trial(bandit.records, truths, request.goal_kg, greedy_history,
                                            settings.tolerance_kg),
         "values": bandit.values.tolist(), "counts": bandit.counts.tolist(), "value_history": value_history,
@@ -433,7 +456,7 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                   rollouts_home.resolve()).save(staging, overwrite=True)
         meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin,
                 "input": request.to_json(), "goal_kg": request.goal_kg, "method": method, "seed": seed,
-                "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
+                "quantity": quantity, "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
                 "trials": rows,
                 REPLAY_META_KEY: replay_meta(twin, container_shift_m=suite.container_shift_m,
                                              max_steps=suite.max_episode_steps)}
@@ -544,7 +567,8 @@ def _artefact(bandit: CoachBandit, index: int, name: str, parameter: str, spec, 
     hyper = {"format": BANDIT_FORMAT, "method": method, "settings": bandit.settings.to_json(),
              "input": request.to_json(), "goal_kg": request.goal_kg, "counts": bandit.counts.tolist(),
              "epsilon_schedule": [bandit.settings.epsilon(t) for t in range(trials)],
-             "answer": ANSWER_RULE[method]}
+             "answer": ANSWER_RULE[method], "quantity": bandit.quantity, "target_kg": bandit.target_kg,
+             "band_kg": bandit.band_kg}
     return pf.QTableArtefact(skill=spec.skill, skill_index=index, parameter=parameter, states=(), actions=actions,
                              table=bandit.values, hyper_parameters=hyper, seed=seed, episodes=trials,
                              rollout_dataset=pf.RolloutSource(None, str(rollouts), tuple(range(trials))), name=name)
@@ -570,10 +594,12 @@ def rebuild_offline(rollouts: str | Path) -> CoachBandit:
                             f"{BANDIT_FORMAT!r}")
     try:
         settings = BanditSettings(**meta["settings"])
-        records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"])) for r in meta["trials"]]
+        records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"]),
+                              None if r.get("carried_kg") is None else float(r["carried_kg"])) for r in meta["trials"]]
         c = meta["input"]
         order = expected_order(c["skill"], c["axis"], c["direction"])
-        return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records, order)
+        return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records, order,
+                      meta.get("quantity", "delivered"))
     except CoachingError:
         raise
     except KeyError as exc:

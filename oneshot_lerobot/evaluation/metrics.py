@@ -56,7 +56,7 @@ class EpisodeMetrics:
     in_flight_kg: float  # ground truth: outside every container, still moving, at the end
     left_in_scoop_kg: float
     effort_j: float | None  # mechanical work of the arm's joints over the episode
-    ft_estimate: dict[str, float] | None = None  # the runtime's F/T estimate: scooped_kg, delivered_kg, lost_kg
+    ft_estimate: dict[str, float] | None = None  # the runtime F/T estimate: scooped, carried, delivered, lost (kg)
     skills: list[dict[str, Any]] = field(default_factory=list)  # per skill: name, outcome, times, payload
     skill_timed_out: bool = False
     final_mass: dict[str, float] = field(default_factory=dict)

@@ -17,6 +17,11 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
   picks the untried arm inside the bracket predicted nearest the goal, and it replays an arm that met the goal; a
   random neighbour with the decaying epsilon. Its answer is the tried arm whose deliveries came nearest the goal;
   its expected reward per arm (the plot) is the reward of the fit's prediction.
+- What the reward reads (`quantity`): the delivered quantity (the pour's two still reads), or, for a skill coached
+  ahead of a metered pour (the scoop on z for a goal above what the demonstrated scoop carries), the payload the F/T
+  weighed the scoop carrying to the pour, against a band CARRY_RESERVE_KG above the goal (`carry_band`): the metered
+  pour delivers the goal of any payload above it, so on delivered grams every arm that carries enough ties, and the
+  first of the tie (the shallowest) carried just enough on the coaching bed and fell short on beds that fill less.
 
 Both are pure functions of the trial records (`replay`), so the values are rebuilt offline from a rollouts dataset.
 """
@@ -47,6 +52,11 @@ AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), 
 BANDIT_FORMAT = "oneshot-lerobot coaching v1"
 GOAL_TOLERANCE_KG = 0.005  # the goal band, +-5 g: the issue's figure, the reward's c1 band and convergence
 CONVERGED_RUN = 3  # greedy trials in a row inside the band that make a run converged
+QUANTITIES = ("delivered", "carried")  # what a coaching's reward reads (module doc)
+# kg above the goal: the band a skill coached ahead of a metered pour aims the carried payload at. Its floor is the
+# reserve that keeps a bed which fills less than the coaching bed above the goal; its top bounds the heap, which
+# spills on the way (see benchmarks/coaching.py)
+CARRY_RESERVE_KG = (0.020, 0.040)
 
 
 class CoachingError(OneShotError, ValueError):
@@ -93,6 +103,13 @@ def delivery_order(arm_indices, delivered_kg, prior: float) -> float:
     return 1.0 if slope >= 0 else -1.0
 
 
+def carry_band(goal_kg: float) -> tuple[float, float]:
+    """(target, half width) kg of the payload a skill coached ahead of a metered pour should carry to it for
+    `goal_kg`: the middle and half the width of CARRY_RESERVE_KG above the goal."""
+    lo, hi = CARRY_RESERVE_KG
+    return goal_kg + (lo + hi) / 2, (hi - lo) / 2
+
+
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
     """The arms (offsets, m or rad) along `axis` in `direction`."""
     sign = direction_sign(axis, direction)
@@ -113,11 +130,12 @@ class BanditSettings:
     def epsilon(self, trial: int) -> float:
         return max(self.epsilon_min, self.epsilon0 * self.epsilon_decay ** (trial // self.epoch_trials))
 
-    def reward(self, delivered_kg: float, goal_kg: float) -> float:
-        error = abs(delivered_kg - goal_kg)
-        if error <= self.tolerance_kg:
+    def reward(self, measured_kg: float, target_kg: float, band_kg: float | None = None) -> float:
+        """c1 within `band_kg` (default the tolerance) of the target, else -c2 min(|error| / target, 1)."""
+        error = abs(measured_kg - target_kg)
+        if error <= (self.tolerance_kg if band_kg is None else band_kg):
             return self.c1
-        return -self.c2 * min(error / goal_kg, 1.0)
+        return -self.c2 * min(error / target_kg, 1.0)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -125,29 +143,46 @@ class BanditSettings:
 
 @dataclass(frozen=True)
 class CoachTrial:
-    """What one trial did, as the robot measured it: the arm, and the delivered quantity the F/T weighed."""
+    """What one trial did, as the robot measured it: the arm, the delivered quantity the F/T weighed, and the payload
+    it weighed carried to the pour (None where the trial did not reach it)."""
 
     trial: int
     arm: int
     delivered_kg: float
+    carried_kg: float | None = None
 
     def to_json(self) -> dict:
-        return {"trial": self.trial, "arm": self.arm, "delivered_kg": self.delivered_kg}
+        return {"trial": self.trial, "arm": self.arm, "delivered_kg": self.delivered_kg,
+                "carried_kg": self.carried_kg}
+
+    def measured(self, quantity: str) -> float:
+        """The quantity a bandit's reward reads (QUANTITIES); a pour never reached carried nothing."""
+        if quantity == "carried":
+            return float(self.carried_kg) if self.carried_kg is not None else 0.0
+        return self.delivered_kg
 
 
 class CoachBandit:
-    """The bandit over `arms` for `goal_kg` (see the module doc). `choose(t)`, then `update(record)`."""
+    """The bandit over `arms` for `goal_kg` (see the module doc). `choose(t)`, then `update(record)`. Its reward
+    reads `quantity` (QUANTITIES) against `target_kg` +- `band_kg`: the goal and the tolerance for the delivered
+    quantity, `carry_band(goal)` for the carried payload."""
 
     def __init__(self, arms: tuple[float, ...], goal_kg: float, method: str = "epsilon",
-                 settings: BanditSettings | None = None, seed: int = 0, order: float = 1.0) -> None:
+                 settings: BanditSettings | None = None, seed: int = 0, order: float = 1.0,
+                 quantity: str = "delivered") -> None:
         if method not in METHODS:
             raise CoachingError(f"--method {method!r}: choose one of {', '.join(METHODS)}")
         if not goal_kg > 0:
             raise CoachingError(f"goal {1000 * goal_kg:g} g: the goal must be more than 0 g")
+        if quantity not in QUANTITIES:
+            raise CoachingError(f"quantity {quantity!r}: one of {', '.join(QUANTITIES)}")
         self.arms = tuple(float(a) for a in arms)
         self.goal_kg = float(goal_kg)
         self.method = method
         self.settings = settings or BanditSettings()
+        self.quantity = quantity
+        self.target_kg, self.band_kg = ((self.goal_kg, self.settings.tolerance_kg) if quantity == "delivered"
+                                        else carry_band(self.goal_kg))
         self.rng = np.random.default_rng(seed)
         self.prior_order = 1.0 if order >= 0 else -1.0  # `expected_order`: the model's order before two arms are tried
         self.counts = np.zeros(len(self.arms), dtype=int)
@@ -162,16 +197,23 @@ class CoachBandit:
             predicted = self.predicted_kg()
             if predicted is None:
                 return np.zeros(len(self.arms))
-            return np.array([self.settings.reward(p, self.goal_kg) for p in predicted])
+            return np.array([self.reward(p) for p in predicted])
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.counts > 0, self.sums / np.maximum(self.counts, 1), 0.0)
 
+    def reward(self, measured_kg: float) -> float:
+        """The paper's c1/c2 reward of a trial that measured `measured_kg` of the bandit's quantity."""
+        return self.settings.reward(measured_kg, self.target_kg, self.band_kg)
+
+    def _measured(self) -> np.ndarray:
+        return np.array([r.measured(self.quantity) for r in self.records])
+
     def predicted_kg(self) -> np.ndarray | None:
-        """The isotonic fit's delivered quantity at every arm (None before any trial)."""
+        """The isotonic fit's quantity (delivered or carried) at every arm (None before any trial)."""
         if not self.records:
             return None
         x = np.array([r.arm for r in self.records], dtype=float)
-        y = np.array([r.delivered_kg for r in self.records])
+        y = self._measured()
         if len(set(x.tolist())) < 2:
             return np.full(len(self.arms), float(np.mean(y)))
         from sklearn.isotonic import IsotonicRegression
@@ -180,10 +222,10 @@ class CoachBandit:
         return fit.predict(np.arange(len(self.arms), dtype=float))
 
     def tried_means_kg(self) -> np.ndarray:
-        """The mean delivered quantity (F/T) per arm; NaN where untried."""
+        """The mean measured quantity (F/T: delivered or carried) per arm; NaN where untried."""
         sums = np.zeros(len(self.arms))
         for r in self.records:
-            sums[r.arm] += r.delivered_kg
+            sums[r.arm] += r.measured(self.quantity)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.counts > 0, sums / np.maximum(self.counts, 1), np.nan)
 
@@ -191,7 +233,7 @@ class CoachBandit:
         if self.method == "model" and self.records:
             # the answer is what was seen: the tried arm whose deliveries came nearest the goal (the fit only
             # steers the search; on a granular, noisy fill it can promise what no arm delivers)
-            return int(np.nanargmin(np.abs(self.tried_means_kg() - self.goal_kg)))
+            return int(np.nanargmin(np.abs(self.tried_means_kg() - self.target_kg)))
         values = self.values
         if self.method == "epsilon" and self.counts.any():
             # the answer is a tried arm: an untried one's 0 only makes the search try it
@@ -222,13 +264,12 @@ class CoachBandit:
     def _choose_model(self, explore: bool) -> int:
         if not self.records:
             return len(self.arms) // 2
-        delivered = np.array([r.delivered_kg for r in self.records])
+        delivered = self._measured()
         tried = sorted({r.arm for r in self.records})
-        if np.all(delivered < self.goal_kg - self.settings.tolerance_kg) or np.all(
-                delivered > self.goal_kg + self.settings.tolerance_kg):
+        if np.all(delivered < self.target_kg - self.band_kg) or np.all(delivered > self.target_kg + self.band_kg):
             # every trial fell short (or overshot): step beyond the tried range, towards the goal
-            short = bool(np.all(delivered < self.goal_kg))
-            if len(tried) > 1 and np.ptp(delivered) <= self.settings.tolerance_kg:
+            short = bool(np.all(delivered < self.target_kg))
+            if len(tried) > 1 and np.ptp(delivered) <= self.band_kg:
                 # every tried arm delivered the same (e.g. nothing: a scoop coached up past the bed's top): the
                 # order says nothing, so look on the side with more arms left untried
                 more = len(self.arms) - 1 - max(tried) > min(tried)
@@ -241,11 +282,11 @@ class CoachBandit:
             best = self.greedy()
             inside = np.arange(tried[0], tried[-1] + 1)
             untried = inside[self.counts[inside] == 0]
-            if abs(self.tried_means_kg()[best] - self.goal_kg) <= self.settings.tolerance_kg or not len(untried):
+            if abs(self.tried_means_kg()[best] - self.target_kg) <= self.band_kg or not len(untried):
                 choice = best  # it met the goal (or nothing inside the bracket is left to try): play it
             else:  # bracketed: the untried arm inside the bracket the monotone fit puts nearest the goal
                 predicted = self.predicted_kg()
-                choice = int(untried[np.argmin(np.abs(predicted[untried] - self.goal_kg))])
+                choice = int(untried[np.argmin(np.abs(predicted[untried] - self.target_kg))])
         if explore:
             choice = int(np.clip(choice + self.rng.choice([-1, 1]), 0, len(self.arms) - 1))
         return choice
@@ -254,10 +295,10 @@ class CoachBandit:
         """+1 where an arm further along the coached direction (a higher index: arms go outwards from the
         demonstrated pose) delivers more, -1 where less: the slope of the data once two arms were tried, before that
         the prior (`expected_order`: more tilt pours more, a scoop moved up carries less)."""
-        return delivery_order([r.arm for r in self.records], [r.delivered_kg for r in self.records], self.prior_order)
+        return delivery_order([r.arm for r in self.records], self._measured(), self.prior_order)
 
     def update(self, record: CoachTrial) -> float:
-        reward = self.settings.reward(record.delivered_kg, self.goal_kg)
+        reward = self.reward(record.measured(self.quantity))
         self.counts[record.arm] += 1
         self.sums[record.arm] += reward
         self.records.append(record)
@@ -265,15 +306,16 @@ class CoachBandit:
 
     def to_json(self) -> dict:
         return {"format": BANDIT_FORMAT, "method": self.method, "arms": list(self.arms), "goal_kg": self.goal_kg,
-                "prior_order": self.prior_order,
+                "prior_order": self.prior_order, "quantity": self.quantity, "target_kg": self.target_kg,
+                "band_kg": self.band_kg,
                 "settings": self.settings.to_json(), "counts": self.counts.tolist(), "values": self.values.tolist(),
                 "greedy": self.greedy(), "records": [r.to_json() for r in self.records]}
 
 
 def replay(arms, goal_kg: float, method: str, settings: BanditSettings, seed: int,
-           records: list[CoachTrial], order: float = 1.0) -> CoachBandit:
+           records: list[CoachTrial], order: float = 1.0, quantity: str = "delivered") -> CoachBandit:
     """The bandit after `records`, rebuilt from them alone (the same values as the online run)."""
-    bandit = CoachBandit(tuple(arms), goal_kg, method, settings, seed, order)
+    bandit = CoachBandit(tuple(arms), goal_kg, method, settings, seed, order, quantity)
     for record in records:
         bandit.update(record)
     return bandit
@@ -281,16 +323,17 @@ def replay(arms, goal_kg: float, method: str, settings: BanditSettings, seed: in
 
 def simulate(bandits: list[CoachBandit], trials: int, outcomes) -> list[tuple[list[int], list[float]]]:
     """Play `trials` trials of each bandit in lock-step, where `outcomes([(bandit index, arm), ...])` gives each its
-    (F/T delivered kg, true delivered kg), e.g. the branched trials of one saved state, run together (the twin is
-    deterministic: an arm replayed from the same state delivers the same, so a benchmark may memoise them).
+    (F/T delivered kg, true delivered kg, F/T carried kg or None), e.g. the branched trials of one saved state, run
+    together (the twin is deterministic: an arm replayed from the same state delivers the same, so a benchmark may
+    memoise them).
     Returns per bandit the greedy arm after each trial and the true kg per trial (for `converged_trial`).
     `oneshot coach` plays the same choose -> trial -> update loop, one trial at a time, on the twin."""
     histories: list[tuple[list[int], list[float]]] = [([], []) for _ in bandits]
     for t in range(trials):
         arms = [b.choose(t) for b in bandits]
-        for i, (bandit, arm, (delivered, truth)) in enumerate(
+        for i, (bandit, arm, (delivered, truth, carried)) in enumerate(
                 zip(bandits, arms, outcomes(list(enumerate(arms))))):
-            bandit.update(CoachTrial(t, arm, float(delivered)))
+            bandit.update(CoachTrial(t, arm, float(delivered), None if carried is None else float(carried)))
             histories[i][0].append(bandit.greedy())
             histories[i][1].append(float(truth))
     return histories

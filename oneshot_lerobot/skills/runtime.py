@@ -294,7 +294,8 @@ class SkillRuntime:
 
     def _ft_estimate(self) -> dict:
         """What the wrist F/T says moved. Scooped = the payload when the tool came out of the source (end of
-        retract); delivered = the unscoop's two still reads, before the pour and after orienting back (the payload at
+        retract); carried = the payload held still before the pour (at the end of transport where the pour did not
+        weigh); delivered = the unscoop's two still reads, before the pour and after orienting back (the payload at
         the end of transport minus at the end of the unscoop where a pour did not weigh, and the payload at the
         unscoop's end where it timed out before the read after orienting back: both `delivered_provisional`); lost =
         scooped minus the payload before the pour."""
@@ -314,7 +315,8 @@ class SkillRuntime:
         if left is None and carried is not None and getattr(running, "still_mass", None) is not None:
             # the episode ended mid-pour: what the scoop held when last still
             left, provisional = running.still_mass, True
-        out: dict[str, float | None] = {"scooped_kg": scooped, "delivered_kg": None, "lost_kg": None}
+        out: dict[str, float | None] = {"scooped_kg": scooped, "carried_kg": carried, "delivered_kg": None,
+                                        "lost_kg": None}
         if carried is not None and left is not None:
             out["delivered_kg"] = max(carried - left, 0.0)
         if scooped is not None and carried is not None:

@@ -417,3 +417,18 @@ def test_the_metered_pour_delivers_the_goal_and_keeps_the_rest(policy, tmp_path)
     assert abs(metered.ft_estimate["delivered_kg"] - metered.masses["target"]) < ball / 2
     (pour,) = [s for s in metered.skills if s["skill"] == "unscoop"]
     assert pour["outcome"] == "goal" and pour["reason"].startswith("metered 25 g in") and pour["flicks"]
+    from oneshot_lerobot.evaluation.coaching import carried_kg
+
+    # what a scoop coached ahead of a metered pour is rewarded on: the F/T's carried payload, against the twin's
+    assert abs(carried_kg(metered) - carried) < ball
+
+
+def test_a_skill_coached_ahead_of_a_metered_pour_is_rewarded_on_what_it_carries(policy):
+    from oneshot_lerobot.evaluation.coaching import coached_quantity, coached_skill_index
+    from oneshot_lerobot.policies.oneshot import policy_folder as pf
+
+    sequence = pf.read_skill_sequence(policy)
+    scoop, unscoop = coached_skill_index(sequence, "scoop"), coached_skill_index(sequence, "unscoop")
+    assert coached_quantity(sequence, scoop, 0.100) == "carried"
+    assert coached_quantity(sequence, unscoop, 0.100) == "delivered"  # the pour itself: what it delivered
+    assert coached_quantity(sequence, scoop, None) == "delivered"  # an open pour delivers all the scoop carries

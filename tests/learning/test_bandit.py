@@ -113,7 +113,7 @@ def test_simulate_plays_the_same_loop_as_choosing_and_updating_by_hand(method):
 
     def outcomes(batch):
         asked.append(len(batch))
-        return [(_pour(played[i].arms[arm]), _pour(played[i].arms[arm])) for i, arm in batch]
+        return [(_pour(played[i].arms[arm]), _pour(played[i].arms[arm]), None) for i, arm in batch]
 
     (history, truths), (other, _) = simulate(played, 8, outcomes)
     assert asked == [2] * 8  # one batch per trial, one arm per bandit
@@ -202,3 +202,37 @@ def test_after_one_short_trial_on_scoop_z_up_the_model_steps_back_towards_the_de
         chosen[order] = (first, bandit.choose(1))
     assert chosen[-1.0][0] == middle and chosen[-1.0][1] < middle
     assert chosen[1.0][1] > middle  # the same bandit without the prior goes the wrong way
+
+
+def _metered(carried_kg: float, goal_kg: float) -> float:
+    """A metered pour: it delivers the goal of any payload above it (to a ball), all of one below it."""
+    return goal_kg + BALL_KG / 2 if carried_kg >= goal_kg else carried_kg
+
+
+@pytest.mark.parametrize("method", ["epsilon", "model"])
+@pytest.mark.parametrize("seed", range(3))
+def test_a_scoop_coached_ahead_of_a_metered_pour_aims_its_carried_payload_above_the_goal(method, seed):
+    """Ahead of a metered pour every scoop that carries enough delivers the goal: on delivered grams the answer is
+    whatever reached first, often a scoop that carried just enough on this bed. On the carried payload (`quantity=
+    "carried"`) the answer carries a reserve of CARRY_RESERVE_KG above the goal."""
+    from oneshot_lerobot.learning.bandit import CARRY_RESERVE_KG, carry_band, expected_order
+
+    arms = coach_arms("z", "down")
+    goal = 0.100
+    target, band = carry_band(goal)
+    assert target - band == pytest.approx(goal + CARRY_RESERVE_KG[0]) and target + band == pytest.approx(
+        goal + CARRY_RESERVE_KG[1])
+    answers = {}
+    for quantity in ("delivered", "carried"):
+        bandit = CoachBandit(arms, goal, method, seed=seed, order=expected_order("scoop", "z", "down"),
+                             quantity=quantity)
+        for t in range(12):
+            arm = bandit.choose(t)
+            carried = _deeper_scoop(arms[arm])
+            bandit.update(CoachTrial(t, arm, _metered(carried, goal), carried))
+        answers[quantity] = _deeper_scoop(arms[bandit.greedy()])
+        assert bandit.counts[bandit.greedy()] > 0
+    assert goal + CARRY_RESERVE_KG[0] - 1e-9 <= answers["carried"] <= goal + CARRY_RESERVE_KG[1] + 1e-9
+    rebuilt = replay(arms, goal, method, BanditSettings(), seed, bandit.records,
+                     expected_order("scoop", "z", "down"), "carried")
+    assert rebuilt.greedy() == bandit.greedy() and np.allclose(rebuilt.values, bandit.values)
