@@ -190,7 +190,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 101, 202])
     ap.add_argument("--coach-seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--goals-g", type=float, nargs="+", default=[15.0, 25.0, 35.0])
+    ap.add_argument("--goals-g", type=float, nargs="*", default=[15.0, 25.0, 35.0],
+                    help="the partial goals (none: the full goal alone, its real `oneshot coach` run the memo check)")
     ap.add_argument("--full-goal-g", type=float, default=100.0)
     ap.add_argument("--methods", nargs="+", default=["epsilon", "model"])
     ap.add_argument("--trials", type=int, default=12)
@@ -213,7 +214,7 @@ def main() -> int:
     args = ap.parse_args()
     eval_methods = args.eval_methods or args.methods
     eval_goals_g = {round(g, 6) for g in (args.eval_goals_g or
-                                          [args.goals_g[len(args.goals_g) // 2], args.full_goal_g])}
+                                          [*args.goals_g[len(args.goals_g) // 2:][:1], args.full_goal_g])}
     out = Path(args.out)
     suite = load_suite()
     eval_suite = suite.replace(episodes=args.episodes)
@@ -284,23 +285,29 @@ def main() -> int:
         if args.bandit_only:
             print(f"demo seed {seed}: {trials_run} twin trials, {time.perf_counter() - t0:.0f} s")
             continue
-        table, skill, axis = partial_table, partial_table.skill, partial_table.axis
-        # one real `oneshot coach` run: it must see the memoised outcomes
-        lo, hi = goals[0], goals[-2]
-        first = out / str(seed) / "coached_lo"
-        partial_direction = "down" if args.pour == "metered" else "up"
-        real = coach(policy, first, CoachInput(lo, skill, axis, partial_direction), trials=args.trials,
+        partial = len(goals) > 1
+        # one real `oneshot coach` run: it must see the memoised outcomes (the lowest partial goal's, or the full
+        # goal's where no partial goal runs)
+        table = partial_table if partial else full_table
+        skill, axis = table.skill, table.axis
+        lo, hi = goals[0], goals[-2 if partial else -1]
+        first = out / str(seed) / ("coached_lo" if partial else "coached_full")
+        real_direction = "down" if args.pour == "metered" or not partial else "up"
+        real = coach(policy, first, CoachInput(lo, skill, axis, real_direction), trials=args.trials,
                      method=args.methods[0], seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
         rows = real.report["per_trial"]
         bed = beds[0]
-        same = sum(abs(r["delivered_kg"] - table.get([(bed, table.goal_key(lo), r["arm_value"])])[0][0]) < 1e-9
-                   for r in rows)
-        checks.append(f"demo seed {seed}: `oneshot coach` matched the memoised outcomes on {same}/{len(rows)} trials")
+        memo = table.get([(bed, table.goal_key(lo), r["arm_value"]) for r in rows])
+        same = sum(abs(r["delivered_kg"] - m[0]) < 1e-9 and (r["carried_kg"] or 0.0) == (m[3] or 0.0)
+                   for r, m in zip(rows, memo))
+        checks.append(f"demo seed {seed}: `oneshot coach` ({skill} {axis}, {1000 * lo:g} g) matched the memoised "
+                      f"outcomes on {same}/{len(rows)} trials")
         print(checks[-1])
         memo_ok = memo_ok and same == len(rows)
         both = out / str(seed) / "coached_lo_hi"
-        coach(first, both, CoachInput(hi, skill, axis, partial_direction), trials=args.trials, method=args.methods[0],
-              seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
+        if partial:
+            coach(first, both, CoachInput(hi, skill, axis, real_direction), trials=args.trials,
+                  method=args.methods[0], seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
         # evaluations: each distinct coached policy once (an open pour's by its arm, a metered one's by arm and goal)
         evaluated: dict[tuple[str, float, int], dict] = {}
         for (goal, method), (value, t) in sorted(answers.items(), key=lambda kv: kv[0]):
@@ -323,6 +330,10 @@ def main() -> int:
             med = evaluated[key]["aggregated"]["median_transferred_g"]
             print(f"demo seed {seed} goal {1000 * goal:g} g {method}: {t.skill} {arm_label(value, t.axis)}, {pc:.0f}% "
                   f"of {args.episodes} eval episodes within +-5 g (median {med:.1f} g)", flush=True)
+        if not partial:
+            print(f"demo seed {seed}: {sum(t.trials_run for t in tables.values())} twin trials, "
+                  f"{time.perf_counter() - t0:.0f} s", flush=True)
+            continue
         middle = (lo + hi) / 2
         derived = goal_policy(both, middle, out / str(seed) / "between_policy", overwrite=True)
         info = evaluate(derived, out / str(seed) / "between_eval", suite=eval_suite, workers=args.workers,
