@@ -6,7 +6,8 @@ For each demo seed (its self-evaluated policy, cached by benchmarks/selfeval.py 
   the F/T after each flick, `unscoop.pour_goal`). The partial goals (--goals-g, default 15 25 35 g) are coached with
   the paper's input, the unscoop on pitch, down; the full goal (--full-goal-g, the paper's 100 g, more than the
   demonstrated scoop carries on some beds) on the scoop, z, down (a deeper scoop carries more; the metered pour
-  then delivers the goal of it), as the issue says;
+  then delivers the goal of it), as the issue says; that bandit is rewarded on the payload the F/T weighed the
+  scoop carrying to the pour, aimed 20-40 g above the goal (`bandit.CARRY_RESERVE_KG`, as `oneshot coach`);
 - `--pour open` (the pour of before: all that leaves at the coached tilt): the partial goals are coached on the
   scoop, z, up (a shallower scoop carries less), the full goal on the scoop, z, in the direction a person watching
   the uncoached trial would say (down where it delivered less, up where more): an open pour of this open-front
@@ -27,7 +28,7 @@ Figures, each beside its goal:
 4. |F/T delivered - true delivered| over every coached eval episode (goals: median <= 2 g, p90 <= 4 g; also
    benchmarks/ft_delivered.py's, over uncoached episodes).
 
-Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g 15 25 35]
+Run:  .venv/bin/python benchmarks/coaching.py [--seeds 0 101 202] [--coach-seeds 0 1 2 3 4] [--goals-g [15 25 35]]
       [--full-goal-g 100] [--methods epsilon model] [--trials 12] [--episodes 20] [--pour metered|open]
       [--eval-methods epsilon] [--eval-goals-g 25 100] [--bandit-only]
 """

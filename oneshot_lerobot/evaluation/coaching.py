@@ -76,8 +76,9 @@ STEEL_DENSITY = 7850.0  # kg/m^3
 GOAL_MATCH_KG = 1e-9  # two goals this close are the same goal
 ANSWER_RULE = {  # how the coached arm follows from the table (`CoachBandit.greedy`), stored with it
     "epsilon": "the tried arm of the highest value (first of a tie); an untried arm's 0 only steers the search",
-    "model": "the tried arm whose mean F/T-measured quantity (delivered, or carried to a metered pour) came nearest "
-             "its target; the fit only steers the search"}
+    "model": "the tried arm whose mean F/T-delivered quantity came nearest the goal (coached ahead of a metered pour: "
+             "of the arms that delivered the goal, the one that carried nearest the band's middle); the fit only "
+             "steers the search"}
 
 
 @dataclass(frozen=True)

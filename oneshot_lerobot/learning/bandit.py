@@ -232,8 +232,12 @@ class CoachBandit:
     def greedy(self) -> int:
         if self.method == "model" and self.records:
             # the answer is what was seen: the tried arm whose deliveries came nearest the goal (the fit only
-            # steers the search; on a granular, noisy fill it can promise what no arm delivers)
-            return int(np.nanargmin(np.abs(self.tried_means_kg() - self.target_kg)))
+            # steers the search; on a granular, noisy fill it can promise what no arm delivers); on the carried
+            # payload, of the arms that delivered the goal (if any did) the one that carried nearest the target
+            distance = np.abs(self.tried_means_kg() - self.target_kg)
+            if self.quantity == "carried" and self.met_goal().any():
+                distance = np.where(self.met_goal(), distance, np.nan)
+            return int(np.nanargmin(distance))
         values = self.values
         if self.method == "epsilon" and self.counts.any():
             # the answer is a tried arm: an untried one's 0 only makes the search try it
@@ -297,8 +301,34 @@ class CoachBandit:
         the prior (`expected_order`: more tilt pours more, a scoop moved up carries less)."""
         return delivery_order([r.arm for r in self.records], self._measured(), self.prior_order)
 
+    def trial_reward(self, record: CoachTrial) -> float:
+        """A trial's reward. On the delivered quantity, `reward`. On the carried payload, the person's goal comes
+        first: c1 where the trial delivered the goal (within the tolerance) *and* carried a payload within the band;
+        a trial that delivered the goal with a payload outside the band gets -c2/2 min(|carried - target| /
+        target, 1), in [-c2/2, 0); one that missed the goal gets -c2/2 (1 + min(|delivered - G| / G, 1)), in [-c2,
+        -c2/2]. A trial that met the goal thus ranks above one that missed it, and, both below 0, neither stops
+        epsilon-greedy's search for the band (it tries untried arms while no tried one is above 0)."""
+        if self.quantity == "delivered":
+            return self.reward(record.delivered_kg)
+        s = self.settings
+        missed = abs(record.delivered_kg - self.goal_kg) - s.tolerance_kg
+        if missed > 0:
+            return -s.c2 / 2 * (1 + min(abs(record.delivered_kg - self.goal_kg) / self.goal_kg, 1.0))
+        carried = record.measured("carried")
+        if abs(carried - self.target_kg) <= self.band_kg:
+            return s.c1
+        return -s.c2 / 2 * min(abs(carried - self.target_kg) / self.target_kg, 1.0)
+
+    def met_goal(self) -> np.ndarray:
+        """Per arm: every trial of it delivered the goal within the tolerance (False where untried)."""
+        met = self.counts > 0
+        for r in self.records:
+            if abs(r.delivered_kg - self.goal_kg) > self.settings.tolerance_kg:
+                met[r.arm] = False
+        return met
+
     def update(self, record: CoachTrial) -> float:
-        reward = self.reward(record.measured(self.quantity))
+        reward = self.trial_reward(record)
         self.counts[record.arm] += 1
         self.sums[record.arm] += reward
         self.records.append(record)

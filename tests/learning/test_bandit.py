@@ -236,3 +236,21 @@ def test_a_scoop_coached_ahead_of_a_metered_pour_aims_its_carried_payload_above_
     rebuilt = replay(arms, goal, method, BanditSettings(), seed, bandit.records,
                      expected_order("scoop", "z", "down"), "carried")
     assert rebuilt.greedy() == bandit.greedy() and np.allclose(rebuilt.values, bandit.values)
+
+
+@pytest.mark.parametrize("method", ["epsilon", "model"])
+def test_on_the_carried_payload_an_arm_that_missed_the_goal_never_answers_over_one_that_met_it(method):
+    """The person's goal comes first: an arm whose payload lay in the band but whose pour missed the goal (the
+    metered pour's last flick sent a cluster) ranks below one that delivered the goal with a payload outside the
+    band; both below an arm that did both."""
+    from oneshot_lerobot.learning.bandit import carry_band
+
+    arms = coach_arms("z", "down")
+    goal = 0.100
+    target, band = carry_band(goal)
+    bandit = CoachBandit(arms, goal, method, quantity="carried")
+    in_band_missed = bandit.update(CoachTrial(0, 10, goal + 0.007, target))
+    met_heavy = bandit.update(CoachTrial(1, 20, goal - 0.001, target + 2 * band))
+    assert in_band_missed < met_heavy < 0 and bandit.greedy() == 20
+    both = bandit.update(CoachTrial(2, 14, goal + 0.002, target - band / 2))
+    assert both == bandit.settings.c1 and bandit.greedy() == 14
