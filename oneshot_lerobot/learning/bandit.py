@@ -22,6 +22,8 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
   weighed the scoop carrying to the pour, against a band CARRY_RESERVE_KG above the goal (`carry_band`): the metered
   pour delivers the goal of any payload above it, so on delivered grams every arm that carries enough ties, and the
   first of the tie (the shallowest) carried just enough on the coaching bed and fell short on beds that fill less.
+  The person's goal still comes first there (`CoachBandit.trial_reward`): c1 needs both the goal delivered and the
+  payload in the band, and a trial that met the goal ranks above one that missed it.
 
 Both are pure functions of the trial records (`replay`), so the values are rebuilt offline from a rollouts dataset.
 """
