@@ -621,15 +621,26 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_eval, suite, steps: int) -> Path:
     """make demo's coaching: the paper's goal (100 g) through the scripted coach, in two inputs. First the scoop on
-    z, in the direction a person watching the self-evaluated policy would give (down where it delivered less than
-    the goal: dig deeper), since the pour can only deliver what the scoop carries; then the paper's own input, the
-    unscoop on pitch down. Then the coached policy is evaluated at the goal."""
+    z, in the direction a person watching the self-evaluated policy would give: down (dig deeper) unless the scoop
+    already carries more than the band its bandit aims at (`bandit.carry_band`), since the metered pour delivers
+    the goal of what the scoop carries; then the paper's own input, the unscoop on pitch down. Then the coached
+    policy is evaluated at the goal."""
+    import statistics
+
     from .evaluation import evaluate
     from .evaluation.coaching import CoachInput, coach
+    from .learning.bandit import carry_band
 
     goal_kg = DEMO_COACH_GOAL_G / 1000.0
     delivered_g = float(tuned_eval.info["aggregated"]["median_transferred_g"])
-    direction = "down" if delivered_g < DEMO_COACH_GOAL_G else "up"
+    # what a person sees the scoop bring to the pour (the robot's F/T carried payload): the metered pour delivers
+    # the goal of any payload above it, so the scoop is coached towards the band it is rewarded on, down (the
+    # issue's "dig deeper") unless it already carries more than the band's top
+    carried = [e["ft_estimate_g"]["carried_g"] for e in tuned_eval.info["per_episode"]
+               if (e.get("ft_estimate_g") or {}).get("carried_g") is not None]
+    target_kg, band_kg = carry_band(goal_kg)
+    carried_g = statistics.median(carried) if carried else float("nan")
+    direction = "up" if carried_g > 1000 * (target_kg + band_kg) else "down"
     scooped = out_dir / "policy_coached_scoop"
     coached = out_dir / "policy_coached"
     # the scoop's depth with the model-based bandit (benchmarks/coaching.py, demo seed 0: it met 100 g on 3 of 3
@@ -638,7 +649,8 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
               (coached, CoachInput(goal_kg, "unscoop", "pitch", "down"), "epsilon", DEMO_COACH_POUR_TRIALS, scooped))
     for out, request, method, trials, source in inputs:
         print(f"\n[7/{steps}] coaching {source.name} to deliver {DEMO_COACH_GOAL_G:g} g: {request.skill} on "
-              f"{request.axis} {request.direction} (the self-evaluated policy delivered a median {delivered_g:.1f} g), "
+              f"{request.axis} {request.direction} (the self-evaluated policy delivered a median {delivered_g:.1f} g, "
+              f"carrying {carried_g:.1f} g to the pour), "
               f"{method} bandit, {trials} trials -> {out}")
         result = coach(source, out, request, trials=trials, method=method, overwrite=args.overwrite,
                        progress=not args.quiet)
