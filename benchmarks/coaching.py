@@ -81,6 +81,17 @@ def ft_errors_g(eval_info: dict) -> list[float]:
     return out
 
 
+def coach_direction(pour: str, table: ArmTable, bed: int, goal_kg: float, *, partial: bool) -> str:
+    """The coached direction for a goal: metered, down (the paper's input on the pour; a deeper scoop for the full
+    goal); open, up for a partial goal (a shallower scoop), and for the full goal what a person watching the
+    uncoached trial on `bed` says: more (down) or less (up)."""
+    if pour == "metered":
+        return "down"
+    if partial:
+        return "up"
+    return "down" if table.uncoached[bed][1] < goal_kg else "up"
+
+
 class ArmTable:
     """The outcome of every (bed, goal, arm) trial run so far: (F/T delivered kg, true delivered kg, spilled kg, F/T
     carried kg or None). An open pour's outcomes do not depend on the goal (key OPEN_GOAL); a metered pour's do (its
@@ -247,12 +258,7 @@ def main() -> int:
         for cs, bed in zip(args.coach_seeds, beds):
             for goal in goals:
                 table = partial_table if goal in goals[:-1] else full_table
-                if args.pour == "metered":
-                    direction = "down"  # the paper's input on the pour; a deeper scoop for the full goal
-                elif goal in goals[:-1]:
-                    direction = "up"
-                else:  # what a person watching the uncoached trial says: more (down) or less (up)
-                    direction = "down" if table.uncoached[bed][1] < goal else "up"
+                direction = coach_direction(args.pour, table, bed, goal, partial=goal in goals[:-1])
                 arms = coach_arms(table.axis, direction)
                 quantity = coached_quantity(table.sequence, table.index, goal if args.pour == "metered" else None)
                 for method in args.methods:
@@ -293,7 +299,7 @@ def main() -> int:
         skill, axis = table.skill, table.axis
         lo, hi = goals[0], goals[-2 if partial else -1]
         first = out / str(seed) / ("coached_lo" if partial else "coached_full")
-        real_direction = "down" if args.pour == "metered" or not partial else "up"
+        real_direction = coach_direction(args.pour, table, beds[0], lo, partial=partial)
         real = coach(policy, first, CoachInput(lo, skill, axis, real_direction), trials=args.trials,
                      method=args.methods[0], seed=args.coach_seeds[0], overwrite=True, progress=False, pour=args.pour)
         rows = real.report["per_trial"]

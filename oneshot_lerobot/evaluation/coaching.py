@@ -457,8 +457,8 @@ def coach(policy: str | Path, out: str | Path, request: CoachInput, *, trials: i
                   rollouts_home.resolve()).save(staging, overwrite=True)
         meta = {"format": BANDIT_FORMAT, "tool": f"oneshot-lerobot {__version__}", "policy": origin,
                 "input": request.to_json(), "goal_kg": request.goal_kg, "method": method, "seed": seed,
-                "quantity": quantity, "arms": list(arms), "settings": settings.to_json(), "skill_index": index, "parameter": parameter,
-                "trials": rows,
+                "quantity": quantity, "arms": list(arms), "settings": settings.to_json(), "skill_index": index,
+                "parameter": parameter, "trials": rows,
                 REPLAY_META_KEY: replay_meta(twin, container_shift_m=suite.container_shift_m,
                                              max_steps=suite.max_episode_steps)}
         from .selfeval import write_rollouts
@@ -595,8 +595,7 @@ def rebuild_offline(rollouts: str | Path) -> CoachBandit:
                             f"{BANDIT_FORMAT!r}")
     try:
         settings = BanditSettings(**meta["settings"])
-        records = [CoachTrial(int(r["trial"]), int(r["arm"]), float(r["delivered_kg"]),
-                              None if r.get("carried_kg") is None else float(r["carried_kg"])) for r in meta["trials"]]
+        records = [CoachTrial.from_json(r) for r in meta["trials"]]
         c = meta["input"]
         order = expected_order(c["skill"], c["axis"], c["direction"])
         return replay(meta["arms"], float(meta["goal_kg"]), meta["method"], settings, int(meta["seed"]), records, order,

@@ -157,6 +157,13 @@ class CoachTrial:
         return {"trial": self.trial, "arm": self.arm, "delivered_kg": self.delivered_kg,
                 "carried_kg": self.carried_kg}
 
+    @classmethod
+    def from_json(cls, row: dict) -> CoachTrial:
+        """A trial back from `to_json` (or a coaching report's row); a row from before `carried_kg` carried None."""
+        carried = row.get("carried_kg")
+        return cls(int(row["trial"]), int(row["arm"]), float(row["delivered_kg"]),
+                   None if carried is None else float(carried))
+
     def measured(self, quantity: str) -> float:
         """The quantity a bandit's reward reads (QUANTITIES); a pour never reached carried nothing."""
         if quantity == "carried":
@@ -237,8 +244,9 @@ class CoachBandit:
             # steers the search; on a granular, noisy fill it can promise what no arm delivers); on the carried
             # payload, of the arms that delivered the goal (if any did) the one that carried nearest the target
             distance = np.abs(self.tried_means_kg() - self.target_kg)
-            if self.quantity == "carried" and self.met_goal().any():
-                distance = np.where(self.met_goal(), distance, np.nan)
+            met = self.met_goal() if self.quantity == "carried" else None
+            if met is not None and met.any():
+                distance = np.where(met, distance, np.nan)
             return int(np.nanargmin(distance))
         values = self.values
         if self.method == "epsilon" and self.counts.any():
@@ -270,12 +278,12 @@ class CoachBandit:
     def _choose_model(self, explore: bool) -> int:
         if not self.records:
             return len(self.arms) // 2
-        delivered = self._measured()
+        measured = self._measured()
         tried = sorted({r.arm for r in self.records})
-        if np.all(delivered < self.target_kg - self.band_kg) or np.all(delivered > self.target_kg + self.band_kg):
+        if np.all(measured < self.target_kg - self.band_kg) or np.all(measured > self.target_kg + self.band_kg):
             # every trial fell short (or overshot): step beyond the tried range, towards the goal
-            short = bool(np.all(delivered < self.target_kg))
-            if len(tried) > 1 and np.ptp(delivered) <= self.band_kg:
+            short = bool(np.all(measured < self.target_kg))
+            if len(tried) > 1 and np.ptp(measured) <= self.band_kg:
                 # every tried arm delivered the same (e.g. nothing: a scoop coached up past the bed's top): the
                 # order says nothing, so look on the side with more arms left untried
                 more = len(self.arms) - 1 - max(tried) > min(tried)
@@ -313,9 +321,9 @@ class CoachBandit:
         if self.quantity == "delivered":
             return self.reward(record.delivered_kg)
         s = self.settings
-        missed = abs(record.delivered_kg - self.goal_kg) - s.tolerance_kg
-        if missed > 0:
-            return -s.c2 / 2 * (1 + min(abs(record.delivered_kg - self.goal_kg) / self.goal_kg, 1.0))
+        goal_error = abs(record.delivered_kg - self.goal_kg)
+        if goal_error > s.tolerance_kg:
+            return -s.c2 / 2 * (1 + min(goal_error / self.goal_kg, 1.0))
         carried = record.measured("carried")
         if abs(carried - self.target_kg) <= self.band_kg:
             return s.c1
