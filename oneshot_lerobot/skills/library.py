@@ -117,6 +117,12 @@ class SkillGains:
     METER_HURRY_SHARE: float = 0.5
     METER_NEAR_RESTART: float = 0.75
     METER_NEAR_CLIMB_MAX: int = 6  # flicks (about 3 s)
+    METER_LAST: float = 0.0  # kg still to go within which (0: never, the default) a flick that sent balls off is
+    METER_LAST_BACKOFF: float = 1.0  # followed by one at this share of it, and one that sent nothing grows by
+    METER_LAST_GROWTH: float = 1.15  # this instead of METER_NEAR_GROWTH: at 100 g the last one or two balls of a pour
+    # left with two or more others after 10 of 32 sends (a 3-ball cluster from 23 balls is 106.9 g, a miss), and
+    # the more so the larger the flick (0.2-0.25 rad: 12 of 36). Off by default until the benchmarks measure it
+    # (README, Coaching: design beds 0.009 kg, 0.85, 1.07 with METER_FLICK_PITCH 0.06)
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
     METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
     METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
@@ -719,9 +725,13 @@ class Unscoop(Skill):
                     # the largest flick sent nothing: what is left lies back from the lip, so hold the tilt further
                     self.extra_tilt = min(self.extra_tilt + g.METER_TILT_STEP, g.METER_TILT_MAX)
                 growth = g.METER_NEAR_GROWTH if self.near else g.METER_FLICK_GROWTH
+                if self.near and to_go <= g.METER_LAST:
+                    growth = g.METER_LAST_GROWTH
                 self.flick_amplitude = min(self.flick_amplitude * growth, g.METER_FLICK_MAX)
             elif sent > to_go:
                 self.flick_amplitude = max(self.flick_amplitude / g.METER_FLICK_GROWTH, g.METER_FLICK_MIN)
+            elif self.near and to_go <= g.METER_LAST:
+                self.flick_amplitude = max(self.flick_amplitude * g.METER_LAST_BACKOFF, g.METER_FLICK_MIN)
         if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again gentler
             self.near = True
             restart = g.METER_FLICK_MIN

@@ -317,6 +317,41 @@ def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time
     assert pour.flick_amplitude == pytest.approx(expected)
 
 
+@pytest.mark.parametrize("last_kg", [0.0, 0.009])
+def test_within_the_last_balls_a_metered_pour_backs_off_after_a_send_and_climbs_slower(last_kg):
+    """Within METER_LAST of the goal (0: never) a flick that sent balls off is followed by one at METER_LAST_BACKOFF
+    of it, and one that sent nothing grows by METER_LAST_GROWTH instead of METER_NEAR_GROWTH: the larger the flick
+    that sends the last balls, the more of them leave together."""
+    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+
+    gains = SkillGains.with_overrides({"METER_LAST": last_kg, "METER_LAST_BACKOFF": 0.8, "METER_LAST_GROWTH": 1.05})
+    ctx = _context()
+    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
+    pos, quat = pour.world_path(ctx)
+    pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
+    pour.phase, pour.before_mass, pour.near = METER, 0.100, True
+    held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter_t = gains.METER_READ_TIME
+
+    def read_after_flick(amplitude: float, before: float, after: float) -> float:
+        """The still read `after` a flick of `amplitude` from `before` (kg): the next flick's amplitude."""
+        pour.flick_amplitude, pour._last_read, pour._flick_left = amplitude, before, 0
+        pour._recent.clear()
+        pour._recent.extend([after] * pour._recent.maxlen)
+        pour._meter(held, after)
+        assert pour.phase == METER  # more than METER_STOP_SHORT to go: the pour goes on
+        return pour.flick_amplitude
+
+    # one ball sent, 15 g -> 19.1 g of the 25 g delivered: 5.9 g (within METER_LAST) to go
+    assert read_after_flick(0.2, 0.085, 0.0809) == pytest.approx(0.2 * 0.8 if last_kg else 0.2)
+    # nothing sent
+    assert read_after_flick(0.1, 0.0809, 0.0808) == pytest.approx(
+        0.1 * (1.05 if last_kg else gains.METER_NEAR_GROWTH))
+    # outside METER_LAST (15 g to go) the near rules hold: a send keeps the amplitude, nothing grows by NEAR_GROWTH
+    assert read_after_flick(0.2, 0.094, 0.090) == pytest.approx(0.2)
+    assert read_after_flick(0.1, 0.090, 0.0899) == pytest.approx(0.1 * gains.METER_NEAR_GROWTH)
+
+
 def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
     """Balls still rolling in the scoop after a flick, or a tool slow enough to count as still while it decelerates,
     read grams off: a still read (the metered pour's after each flick, the weighings before and after the pour) waits
