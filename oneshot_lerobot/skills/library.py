@@ -720,17 +720,16 @@ class Unscoop(Skill):
                 self._sending_amplitude = self.flick_amplitude
             # near the goal a flick grows only while it sends nothing, and slowly: one ball too many is a miss
             little = g.POUR_STALL_MASS if self.near else max(g.POUR_STALL_MASS, g.METER_GROW_SHARE * to_go)
+            last = self.near and to_go <= g.METER_LAST  # within the last balls (METER_LAST)
             if sent < little:
                 if self.flick_amplitude >= g.METER_FLICK_MAX and sent < g.POUR_STALL_MASS:
                     # the largest flick sent nothing: what is left lies back from the lip, so hold the tilt further
                     self.extra_tilt = min(self.extra_tilt + g.METER_TILT_STEP, g.METER_TILT_MAX)
-                growth = g.METER_NEAR_GROWTH if self.near else g.METER_FLICK_GROWTH
-                if self.near and to_go <= g.METER_LAST:
-                    growth = g.METER_LAST_GROWTH
+                growth = (g.METER_LAST_GROWTH if last else g.METER_NEAR_GROWTH) if self.near else g.METER_FLICK_GROWTH
                 self.flick_amplitude = min(self.flick_amplitude * growth, g.METER_FLICK_MAX)
             elif sent > to_go:
                 self.flick_amplitude = max(self.flick_amplitude / g.METER_FLICK_GROWTH, g.METER_FLICK_MIN)
-            elif self.near and to_go <= g.METER_LAST:
+            elif last:
                 self.flick_amplitude = max(self.flick_amplitude * g.METER_LAST_BACKOFF, g.METER_FLICK_MIN)
         if to_go <= g.METER_NEAR and not self.near:  # within a few balls: start again gentler
             self.near = True

@@ -290,6 +290,19 @@ def test_a_metered_pour_goal_is_stored_only_where_set_and_bounded():
     assert metered_pour.timeout(ctx) - open_pour.timeout(ctx) >= ctx.gains.METER_TIMEOUT
 
 
+def _metering_pour(goal_kg: float = 0.025, before_kg: float = 0.100):
+    """A metered pour to `goal_kg` started at its path's first pose and put in its metering phase, weighed
+    `before_kg` before the pour (the unit tests of `Unscoop._meter` drive it read by read from there)."""
+    from oneshot_lerobot.skills.library import METER, Unscoop
+
+    ctx = _context()
+    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", goal_kg), FPS)
+    pos, quat = pour.world_path(ctx)
+    pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
+    pour.phase, pour.before_mass = METER, before_kg
+    return pour
+
+
 @pytest.mark.parametrize("sending_rad, metering_s, hurried", [(0.06, 1.0, False), (0.06, 7.0, True),
                                                              (0.2, 1.0, True)])
 def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(sending_rad, metering_s, hurried):
@@ -297,14 +310,11 @@ def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time
     lip one by one); a pour already past METER_HURRY_SHARE of its time, or one whose last sending flick is so large
     that the climb back would take more than METER_NEAR_CLIMB_MAX flicks, starts them at METER_NEAR_RESTART of that
     flick (the climb from the gentlest ran 100 g pours out of time)."""
-    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+    from oneshot_lerobot.skills.library import SkillGains
 
     gains = SkillGains()
-    ctx = _context()
-    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
-    pos, quat = pour.world_path(ctx)
-    pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
-    pour.phase, pour.before_mass, pour.flick_amplitude = METER, 0.100, sending_rad
+    pour = _metering_pour()
+    pour.flick_amplitude = sending_rad
     held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
     pour._meter_t = gains.METER_READ_TIME
     pour._meter(held, 0.100)  # the first still read: a flick is commanded
@@ -322,14 +332,11 @@ def test_within_the_last_balls_a_metered_pour_backs_off_after_a_send_and_climbs_
     """Within METER_LAST of the goal (0: never) a flick that sent balls off is followed by one at METER_LAST_BACKOFF
     of it, and one that sent nothing grows by METER_LAST_GROWTH instead of METER_NEAR_GROWTH: the larger the flick
     that sends the last balls, the more of them leave together."""
-    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+    from oneshot_lerobot.skills.library import METER, SkillGains
 
     gains = SkillGains.with_overrides({"METER_LAST": last_kg, "METER_LAST_BACKOFF": 0.8, "METER_LAST_GROWTH": 1.05})
-    ctx = _context()
-    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
-    pos, quat = pour.world_path(ctx)
-    pour.start(ctx, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
-    pour.phase, pour.before_mass, pour.near = METER, 0.100, True
+    pour = _metering_pour()
+    pour.near = True
     held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
     pour._meter_t = gains.METER_READ_TIME
 
@@ -357,17 +364,14 @@ def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
     read grams off: a still read (the metered pour's after each flick, the weighings before and after the pour) waits
     until the reading has changed by at most WEIGH_SETTLE_MASS over WEIGH_SETTLE_WINDOW, and, before and after the
     pour, until the tool has been held at the pose for POUR_WEIGH_TIME; or until its time is up."""
-    from oneshot_lerobot.skills.library import METER, SkillGains, Unscoop
+    from oneshot_lerobot.skills.library import SkillGains
 
     gains = SkillGains()
-    pour = Unscoop(SkillSpec.from_json(_entry("unscoop")).with_tunable("pour_goal", 0.025), FPS)
-    started = _context()
-    pos, quat = pour.world_path(started)
-    pour.start(started, SimpleNamespace(pos=pos[0], quat=quat[0]), 0.0)
+    pour = _metering_pour()
     window = int(round(gains.WEIGH_SETTLE_WINDOW * FPS)) + 1
     still = gains.METER_READ_TIME + 1 / FPS  # past the read time, short of METER_READ_MAX
     ctx = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=still))
-    pour.phase, pour.before_mass, pour._meter_t = METER, 0.100, 1.0
+    pour._meter_t = 1.0
     pour._recent = [0.100, 0.099, 0.098][:window] + [0.097] * max(window - 3, 0)  # still falling: 3 g in the window
     pour._meter(ctx, 0.097)
     assert pour._last_read is None and pour._flick_left == 0  # not read: no decision, no flick
