@@ -55,11 +55,13 @@ def main() -> int:
     ap.add_argument("--beds", type=int, default=12)
     ap.add_argument("--bed-seed", type=int, default=3000)
     ap.add_argument("--gains", default="{}", help="JSON: set name -> {gain: value}; the default gains always run")
+    ap.add_argument("--no-default", action="store_true",
+                    help="skip the default gains (their pours on these beds are known from an earlier run)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", default=str(REPO / "out" / "bench_selfeval"))
     ap.add_argument("--out", default=str(REPO / "out" / "pour_gains"))
     args = ap.parse_args()
-    sets = {DEFAULT: {}, **json.loads(args.gains)}
+    sets = {**({} if args.no_default else {DEFAULT: {}}), **json.loads(args.gains)}
     for gains in sets.values():
         SkillGains.with_overrides(gains)  # an unknown gain fails here, before any trial
     depths = args.scoop_z_mm if len(args.scoop_z_mm) > 1 else args.scoop_z_mm * len(args.seeds)
@@ -120,8 +122,8 @@ def main() -> int:
                   f"{counts['overshot']} overshot, {counts['short']} short, {counts['spilled']} spilled "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
     for name, (hit, n) in totals.items():
-        print(f"{name}: {hit}/{n} within +-5 g of {args.goal_g:g} g" + ("" if name == DEFAULT else
-                                                                        f" (default {totals[DEFAULT][0]}/{n})"))
+        peer = f" (default {totals[DEFAULT][0]}/{n})" if DEFAULT in totals and name != DEFAULT else ""
+        print(f"{name}: {hit}/{n} within +-5 g of {args.goal_g:g} g{peer}")
     return 0
 
 

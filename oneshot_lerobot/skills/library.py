@@ -42,6 +42,7 @@ from .poses import sample, smooth_trajectory
 from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, POUR_GOAL, POUR_SKILL, SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
+ROLL_ROUNDING = 1e-9  # relative: a roll's last step within this of the target arrives
 WEIGH_BEFORE, TILT, HOLD, METER, RETURN = "weigh_before", "tilt", "hold", "meter", "return"  # the unscoop's phases
 GOAL, TIMEOUT = "goal", "timeout"
 
@@ -123,6 +124,17 @@ class SkillGains:
     # left with two or more others after 10 of 32 sends (a 3-ball cluster from 23 balls is 106.9 g, a miss), and
     # the more so the larger the flick (0.2-0.25 rad: 12 of 36). Off by default until the benchmarks measure it
     # (README, Coaching: design beds 0.009 kg, 0.85, 1.07 with METER_FLICK_PITCH 0.06)
+    METER_ROLL: float = -0.2  # rad (0: never; negative: the tool's +y side down) the scoop rolls about its lip's axis
+    # (the tool's x) once
+    METER_ROLL_WITHIN: float = 0.02  # kg (or less) are still to go: the balls left gather against one side wall, so
+    # the front row at the lip's low corner is one or two balls wide, not the five of the level floor, and a flick
+    # can send off only those (pouring from the corner, as a person measures a little out of a scoop)
+    METER_ROLL_MAX_LOAD: float = 0.07  # kg: and the scoop holds no more than this, a layer thinner than its floor's
+    # (30 balls, 123 g): a heaped scoop rolled sheds balls over the low corner (design beds, 25 g from a full scoop
+    # rolled at once: 3 of 8 pours of demo seed 303 overshot by 8 g, none level). Design beds at 100 g (suite seed
+    # 3000, 72 beds, README: Coaching): 55 within +-5 g rolled, 40 level
+    METER_ROLL_RATE: float = 0.5  # rad/s the roll is turned in (and out on the way back): a turn at once would throw the
+    # front row off
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
     METER_TILT_MAX: float = 0.15  # rad: the most it goes further (past level: the floor's front 5 deg down)
     METER_FLICK_TIME: float = 0.1  # s the flick's turn is commanded before the scoop is turned back
@@ -544,9 +556,12 @@ class Unscoop(Skill):
     only the balls nearest the lip. After each flick the scoop is held still and weighed (the F/T, as before the
     pour) once the reading has settled: balls still rolling in the scoop read heavy. A flick that sent little grows,
     one that sent more than was left to go shrinks, and within METER_NEAR of the goal the flicks start again gentler
-    (below what last sent balls off). The pour ends once the goal has left to within METER_STOP_SHORT, the scoop is
-    empty or METER_TIMEOUT has passed. Then the scoop turns back the way it came,
-    keeping the rest, and is weighed."""
+    (below what last sent balls off). Within METER_ROLL_WITHIN of the goal the scoop first rolls about its lip's
+    axis (METER_ROLL): the balls left gather against one side wall, and the flicks pour from the lip's low corner,
+    where the front row is a ball or two wide, not the five of a level floor (a cluster of three from 23 balls is
+    a miss at 100 g). The pour ends once the goal has left to within METER_STOP_SHORT, the scoop is empty or
+    METER_TIMEOUT has passed. Then the scoop rolls back and turns back the way it came, keeping the rest, and is
+    weighed."""
 
     name = POUR_SKILL
     kind = FORCE
@@ -630,6 +645,9 @@ class Unscoop(Skill):
         self._back_for = 0.0  # s held at the end pose (a metered pour: its start) after the return
         self._sending_amplitude: float | None = None  # rad, the last flick that sent balls off
         self._lead_held = False  # this step holds the tracker's lead (`tracking`)
+        self.roll = 0.0  # rad about the tool's x the metered pour has rolled to (METER_ROLL), turned at METER_ROLL_RATE
+        self._roll_target = 0.0
+        self._rolled = False  # the scoop rolled since the last read: the next read is of the roll, not of a flick
 
     def progress(self, ctx, state) -> float:
         return self.u
@@ -663,6 +681,7 @@ class Unscoop(Skill):
         self.phase_t += ctx.dt
         self._recent.append(mass)
         self._lead_held = False
+        self._turn_roll(ctx)
         last = len(self.path_pos) - 1.0
         rate = last * ctx.dt / self.duration
         if self.phase == WEIGH_BEFORE:  # held at the start until the F/T reads the payload still
@@ -691,6 +710,15 @@ class Unscoop(Skill):
                 self.u = min(self.u + speed, last)
         return super().step(ctx, state)
 
+    def _turn_roll(self, ctx) -> None:
+        """One control step of the metered pour's roll (METER_ROLL) towards its target, at METER_ROLL_RATE: in once
+        the goal is within METER_ROLL_WITHIN, out again on the way back."""
+        if self.phase == RETURN:
+            self._roll_target = 0.0
+        turn, step = self._roll_target - self.roll, ctx.gains.METER_ROLL_RATE * ctx.dt
+        arrived = abs(turn) <= step * (1.0 + ROLL_ROUNDING)  # not one more step for the steps' rounding error
+        self.roll = self._roll_target if arrived else self.roll + math.copysign(step, turn)
+
     def _lip_elevation(self, u: float) -> float:
         """The angle (rad) of the scoop's floor to the horizontal at path index `u`, positive with the open front
         (the tool's +x, `tool_hull`) up: from the commanded pose, so the robot knows it from its own kinematics."""
@@ -707,13 +735,15 @@ class Unscoop(Skill):
         if self._flick_left > 0:
             self._flick_left -= 1
             return
+        if self.roll != self._roll_target:  # rolling in: read once it is there and still
+            return
         if ctx.payload.still_for < g.METER_READ_TIME or self._meter_t < g.METER_READ_TIME:
             return
         if not self._settled(ctx) and ctx.payload.still_for < g.METER_READ_MAX:
             return
         delivered = max(self.before_mass - mass, 0.0) if self.before_mass is not None else 0.0
         to_go = self.goal_mass - delivered
-        if self._last_read is not None:
+        if self._last_read is not None and not self._rolled:
             sent = self._last_read - mass
             self.flick_log.append((self.flick_amplitude, sent))
             if sent >= g.POUR_STALL_MASS:
@@ -742,16 +772,23 @@ class Unscoop(Skill):
             self.flick_amplitude = min(self.flick_amplitude, max(restart, g.METER_FLICK_MIN))
         self._last_read = mass
         self.still_mass = mass
+        self._rolled = False
         if to_go <= g.METER_STOP_SHORT or mass <= g.EMPTY_MAX_MASS or self._meter_t >= g.METER_TIMEOUT:
             self.metered = to_go <= g.METER_STOP_SHORT
             self.emptied = mass <= g.EMPTY_MAX_MASS
             self.stalled = True  # the pour is over, whatever ended it
             self.phase, self.phase_t = RETURN, 0.0
             return
+        if (g.METER_ROLL and to_go <= g.METER_ROLL_WITHIN and mass <= g.METER_ROLL_MAX_LOAD
+                and self._roll_target != g.METER_ROLL):
+            self._roll_target, self._rolled = g.METER_ROLL, True  # roll in, weigh, then flick
+            return
         self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
 
     def desired(self, ctx, state):
         pos, quat = super().desired(ctx, state)
+        if self.roll:
+            quat = quat_mul(quat, quat_from_rotvec(np.array([self.roll, 0.0, 0.0])))
         if self.phase == METER:
             flick = self.flick_amplitude if self._flick_left > 0 else 0.0
             quat = quat_mul(quat, yaw_pitch_quat(0.0, self.extra_tilt + flick))
@@ -778,7 +815,7 @@ class Unscoop(Skill):
     def goal_reached(self, ctx, state, error) -> bool:
         """Poured (empty, or the payload stopped falling at the tilt, or a metered pour's goal left), back at the end
         pose (a metered pour: back at its start, the way it came), and weighed still."""
-        back = self.u <= 0.0 if self.goal_mass > 0 else self.u >= len(self.path_pos) - 1
+        back = (self.u <= 0.0 and self.roll == 0.0) if self.goal_mass > 0 else self.u >= len(self.path_pos) - 1
         there = self.phase == RETURN and back and self.within_tolerance(ctx, error)
         self._back_for = self._back_for + ctx.dt if there else 0.0
         done = there and (self.emptied or self.stalled) and self._weighed(ctx, self._back_for)

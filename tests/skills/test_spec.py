@@ -359,6 +359,61 @@ def test_within_the_last_balls_a_metered_pour_backs_off_after_a_send_and_climbs_
     assert read_after_flick(0.1, 0.090, 0.0899) == pytest.approx(0.1 * gains.METER_NEAR_GROWTH)
 
 
+@pytest.mark.parametrize("roll_rad, before_kg", [(0.0, 0.080), (-0.2, 0.080), (-0.2, 0.150)])
+def test_within_a_few_balls_a_metered_pour_rolls_to_pour_from_the_lip_corner(roll_rad, before_kg):
+    """Within METER_ROLL_WITHIN of the goal (METER_ROLL 0: never), with no more than METER_ROLL_MAX_LOAD left in the
+    scoop (a heap rolled sheds over the corner), the read that finds it so commands no flick: the scoop rolls about
+    its lip's axis at METER_ROLL_RATE, the next still read is of the roll (it logs no flick and leaves the
+    amplitude), and the flicks go on rolled; on the way back the roll turns out again, and the pour is not back
+    until it has."""
+    from oneshot_lerobot.skills.library import RETURN, SkillGains
+
+    gains = SkillGains.with_overrides({"METER_ROLL": roll_rad})
+    pour = _metering_pour(goal_kg=0.025, before_kg=before_kg)
+    held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter_t = gains.METER_READ_TIME
+
+    def read(mass: float) -> None:
+        pour._recent.clear()
+        pour._recent.extend([mass] * pour._recent.maxlen)
+        pour._meter(held, mass)
+
+    read(before_kg)  # the first still read: 25 g to go, outside METER_ROLL_WITHIN: a flick
+    assert pour._flick_left > 0 and pour._roll_target == 0.0
+    pour._flick_left = 0
+    read(before_kg - 0.010)  # that flick sent 10 g: 15 g to go
+    assert len(pour.flick_log) == 1
+    if not roll_rad or before_kg - 0.010 > gains.METER_ROLL_MAX_LOAD:
+        assert pour._flick_left > 0 and pour._roll_target == 0.0 and pour.roll == 0.0  # flicks on, level
+        return
+    assert pour._flick_left == 0 and pour._roll_target == roll_rad  # roll in first
+    steps = 0
+    while pour.roll != roll_rad:
+        pour._turn_roll(held)
+        read(before_kg - 0.0101)  # not read while it rolls
+        steps += 1
+    assert steps == math.ceil(abs(roll_rad) / (gains.METER_ROLL_RATE / FPS)) and len(pour.flick_log) == 1
+    flicked = pour.flick_amplitude
+    read(before_kg - 0.0102)  # the still read after the roll: no flick logged, then a flick, rolled
+    assert len(pour.flick_log) == 1 and pour.flick_amplitude == flicked and pour._flick_left > 0
+    pour._flick_left = 0  # held between flicks: the pose is the level one rolled about the tool's own x
+    ctx = _context()
+    _, rolled = pour.desired(ctx, None)
+    pour.roll = 0.0
+    _, level = pour.desired(ctx, None)
+    pour.roll = roll_rad
+    assert _pitch_between(rolled, level) == pytest.approx([roll_rad, 0.0, 0.0], abs=1e-9)
+    pour.phase, pour.u = RETURN, 0.0  # back at the pour's start
+    pour._turn_roll(held)
+    assert 0 < abs(pour.roll) < abs(roll_rad)  # turning out
+    pour.goal_reached(ctx, None, np.zeros(6))
+    assert pour._back_for == 0.0  # not back while rolled
+    while pour.roll:
+        pour._turn_roll(held)
+    pour.goal_reached(ctx, None, np.zeros(6))
+    assert pour._back_for > 0.0
+
+
 def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
     """Balls still rolling in the scoop after a flick, or a tool slow enough to count as still while it decelerates,
     read grams off: a still read (the metered pour's after each flick, the weighings before and after the pour) waits
