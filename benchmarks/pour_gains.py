@@ -113,7 +113,9 @@ def main() -> int:
                          "overshot" if moved > goal else "short")
                 counts[cause] += 1
                 report = next((s for s in r.skills if s.get("skill") == "unscoop"), {})
-                flicks = " ".join(f"{f['rad']:.2f}:{G_PER_KG * f['sent_kg']:.0f}" for f in report.get("flicks") or [])
+                rolled = report.get("rolled_from_flick")
+                flicks = " ".join(("rolled " if i == rolled else "") + f"{f['rad']:.2f}:{G_PER_KG * f['sent_kg']:.0f}"
+                                  for i, f in enumerate(report.get("flicks") or []))
                 print(f"  {name} demo {seed} bed {bed}: {cause}, {G_PER_KG * moved:.1f} g (flicks rad:g {flicks})",
                       flush=True)
             totals[name][0] += counts["within"]

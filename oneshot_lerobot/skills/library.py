@@ -648,6 +648,7 @@ class Unscoop(Skill):
         self.roll = 0.0  # rad about the tool's x the metered pour has rolled to (METER_ROLL), turned at METER_ROLL_RATE
         self._roll_target = 0.0
         self._rolled = False  # the scoop rolled since the last read: the next read is of the roll, not of a flick
+        self.rolled_from: int | None = None  # the first flick (index into flick_log) made rolled
 
     def progress(self, ctx, state) -> float:
         return self.u
@@ -782,6 +783,7 @@ class Unscoop(Skill):
         if (g.METER_ROLL and to_go <= g.METER_ROLL_WITHIN and mass <= g.METER_ROLL_MAX_LOAD
                 and self._roll_target != g.METER_ROLL):
             self._roll_target, self._rolled = g.METER_ROLL, True  # roll in, weigh, then flick
+            self.rolled_from = len(self.flick_log)
             return
         self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
 

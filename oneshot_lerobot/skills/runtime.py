@@ -286,6 +286,7 @@ class SkillRuntime:
             flicks = getattr(s, "flick_log", None)
             if flicks:  # a metered pour: each flick's amplitude and what the F/T said it sent off
                 skills[-1]["flicks"] = [{"rad": round(a, 4), "sent_kg": round(m, 5)} for a, m in flicks]
+                skills[-1]["rolled_from_flick"] = getattr(s, "rolled_from", None)  # METER_ROLL: flicks from here on
         for entry, (name, mass) in zip([e for e in skills if e["outcome"] not in ("running", "pending")], self.payload_log):
             entry["payload_kg_end"] = round(mass, 5)
         return {"mode": self.mode, "skills": skills, "ft_estimate": self._ft_estimate(),
