@@ -101,9 +101,9 @@ def main() -> int:
             policy = folder / f"policy_{name}"
             shutil.rmtree(policy, ignore_errors=True)
             shutil.copytree(base, policy)
-            config = json.loads((policy / "config.json").read_text())
+            config = pf.read_policy_config(policy)
             config["skill_gains"] = {**(config.get("skill_gains") or {}), **gains}
-            (policy / "config.json").write_text(json.dumps(config, indent=2))
+            (policy / pf.CONFIG_FILE).write_text(json.dumps(config, indent=2))
             t0 = time.perf_counter()
             counts = {"within": 0, "overshot": 0, "short": 0, "spilled": 0}
             for bed, r in zip(beds, run_trials([job(policy, b, captures[b]) for b in beds], runner)):

@@ -646,7 +646,6 @@ class Unscoop(Skill):
         self._sending_amplitude: float | None = None  # rad, the last flick that sent balls off
         self._lead_held = False  # this step holds the tracker's lead (`tracking`)
         self.roll = 0.0  # rad about the tool's x the metered pour has rolled to (METER_ROLL), turned at METER_ROLL_RATE
-        self._roll_target = 0.0
         self._rolled = False  # the scoop rolled since the last read: the next read is of the roll, not of a flick
         self.rolled_from: int | None = None  # the first flick (index into flick_log) made rolled
 
@@ -711,14 +710,17 @@ class Unscoop(Skill):
                 self.u = min(self.u + speed, last)
         return super().step(ctx, state)
 
+    def _roll_aim(self, gains) -> float:
+        """Where the metered pour's roll is headed: METER_ROLL once it has rolled in (the goal within
+        METER_ROLL_WITHIN), level again on the way back."""
+        return gains.METER_ROLL if self.rolled_from is not None and self.phase != RETURN else 0.0
+
     def _turn_roll(self, ctx) -> None:
-        """One control step of the metered pour's roll (METER_ROLL) towards its target, at METER_ROLL_RATE: in once
-        the goal is within METER_ROLL_WITHIN, out again on the way back."""
-        if self.phase == RETURN:
-            self._roll_target = 0.0
-        turn, step = self._roll_target - self.roll, ctx.gains.METER_ROLL_RATE * ctx.dt
+        """One control step of the roll towards its aim, at METER_ROLL_RATE."""
+        aim = self._roll_aim(ctx.gains)
+        turn, step = aim - self.roll, ctx.gains.METER_ROLL_RATE * ctx.dt
         arrived = abs(turn) <= step * (1.0 + ROLL_ROUNDING)  # not one more step for the steps' rounding error
-        self.roll = self._roll_target if arrived else self.roll + math.copysign(step, turn)
+        self.roll = aim if arrived else self.roll + math.copysign(step, turn)
 
     def _lip_elevation(self, u: float) -> float:
         """The angle (rad) of the scoop's floor to the horizontal at path index `u`, positive with the open front
@@ -736,7 +738,7 @@ class Unscoop(Skill):
         if self._flick_left > 0:
             self._flick_left -= 1
             return
-        if self.roll != self._roll_target:  # rolling in: read once it is there and still
+        if self.roll != self._roll_aim(g):  # rolling in: read once it is there and still
             return
         if ctx.payload.still_for < g.METER_READ_TIME or self._meter_t < g.METER_READ_TIME:
             return
@@ -781,9 +783,8 @@ class Unscoop(Skill):
             self.phase, self.phase_t = RETURN, 0.0
             return
         if (g.METER_ROLL and to_go <= g.METER_ROLL_WITHIN and mass <= g.METER_ROLL_MAX_LOAD
-                and self._roll_target != g.METER_ROLL):
-            self._roll_target, self._rolled = g.METER_ROLL, True  # roll in, weigh, then flick
-            self.rolled_from = len(self.flick_log)
+                and self.rolled_from is None):  # roll in (once), weigh, then flick
+            self._rolled, self.rolled_from = True, len(self.flick_log)
             return
         self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
 

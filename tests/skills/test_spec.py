@@ -379,14 +379,14 @@ def test_within_a_few_balls_a_metered_pour_rolls_to_pour_from_the_lip_corner(rol
         pour._meter(held, mass)
 
     read(before_kg)  # the first still read: 25 g to go, outside METER_ROLL_WITHIN: a flick
-    assert pour._flick_left > 0 and pour._roll_target == 0.0
+    assert pour._flick_left > 0 and pour._roll_aim(gains) == 0.0
     pour._flick_left = 0
     read(before_kg - 0.010)  # that flick sent 10 g: 15 g to go
     assert len(pour.flick_log) == 1
     if not roll_rad or before_kg - 0.010 > gains.METER_ROLL_MAX_LOAD:
-        assert pour._flick_left > 0 and pour._roll_target == 0.0 and pour.rolled_from is None  # flicks on, level
+        assert pour._flick_left > 0 and pour._roll_aim(gains) == 0.0 and pour.rolled_from is None  # flicks on, level
         return
-    assert pour._flick_left == 0 and pour._roll_target == roll_rad and pour.rolled_from == 1  # roll in first
+    assert pour._flick_left == 0 and pour._roll_aim(gains) == roll_rad and pour.rolled_from == 1  # roll in first
     steps = 0
     while pour.roll != roll_rad:
         pour._turn_roll(held)
