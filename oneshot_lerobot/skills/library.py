@@ -133,6 +133,7 @@ class SkillGains:
     # (30 balls, 123 g): a heaped scoop rolled sheds balls over the low corner (design beds, 25 g from a full scoop
     # rolled at once: 3 of 8 pours of demo seed 303 overshot by 8 g, none level). Design beds at 100 g (suite seed
     # 3000, 72 beds, README: Coaching): 55 within +-5 g rolled, 40 level
+    METER_ROLL_FLICK: float = 0.0  # rad (0: as they were) the flicks start again from no more than this once rolled
     METER_ROLL_RATE: float = 0.5  # rad/s the roll is turned in (and out on the way back): a turn at once would throw the
     # front row off
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
@@ -785,6 +786,8 @@ class Unscoop(Skill):
         if (g.METER_ROLL and to_go <= g.METER_ROLL_WITHIN and mass <= g.METER_ROLL_MAX_LOAD
                 and self.rolled_from is None):  # roll in (once), weigh, then flick
             self._rolled, self.rolled_from = True, len(self.flick_log)
+            if g.METER_ROLL_FLICK:
+                self.flick_amplitude = min(self.flick_amplitude, max(g.METER_ROLL_FLICK, g.METER_FLICK_MIN))
             return
         self._flick_left = max(int(round(g.METER_FLICK_TIME / ctx.dt)), 1)
 

@@ -414,6 +414,26 @@ def test_within_a_few_balls_a_metered_pour_rolls_to_pour_from_the_lip_corner(rol
     assert pour._back_for > 0.0
 
 
+@pytest.mark.parametrize("roll_flick_rad, flicking_rad", [(0.0, 0.2), (0.12, 0.2), (0.12, 0.08)])
+def test_once_rolled_a_metered_pour_flicks_on_from_no_more_than_meter_roll_flick(roll_flick_rad, flicking_rad):
+    """The read that rolls the scoop in brings the flick down to METER_ROLL_FLICK (0: leaves it): rolled, the
+    front row at the corner is a ball or two, and a flick as large as the level pour's last sent three or more."""
+    from oneshot_lerobot.skills.library import SkillGains
+
+    gains = SkillGains.with_overrides({"METER_ROLL": -0.2, "METER_ROLL_FLICK": roll_flick_rad})
+    pour = _metering_pour(goal_kg=0.025, before_kg=0.080)
+    held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter_t, pour.near, pour.flick_amplitude = gains.METER_READ_TIME, True, flicking_rad
+    pour._recent.extend([0.080] * pour._recent.maxlen)
+    pour._meter(held, 0.080)  # the first still read: 25 g to go, a flick
+    pour._flick_left = 0
+    pour._recent.extend([0.070] * pour._recent.maxlen)
+    pour._meter(held, 0.070)  # it sent 10 g: 15 g to go, 70 g in the scoop: roll in
+    assert pour.rolled_from == 1 and pour._flick_left == 0
+    expected = min(flicking_rad, roll_flick_rad) if roll_flick_rad else flicking_rad
+    assert pour.flick_amplitude == pytest.approx(expected)
+
+
 def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
     """Balls still rolling in the scoop after a flick, or a tool slow enough to count as still while it decelerates,
     read grams off: a still read (the metered pour's after each flick, the weighings before and after the pour) waits
