@@ -136,7 +136,7 @@ class SkillGains:
     METER_ROLL_FLICK: float = 0.0  # rad (0: as they were) the flicks start again from no more than this once rolled
     # (rolled, they start at about 0.19 rad, and those of 0.16 rad or more sent three balls or more 17 times in 54).
     # Off by default: on design beds at 0.12 rad the clusters went (4 in 91 sends) but the climb back ran pours
-    # out of time (27/36 against 30/36); with METER_TIMEOUT 16 s 31/36 (README: Coaching, the last ball)
+    # out of time (27/36 against 30/36); with METER_TIMEOUT 16 s 60/72 against 55/72 (README: Coaching, the last ball)
     METER_ROLL_RATE: float = 0.5  # rad/s the roll is turned in (and out on the way back): a turn at once would throw the
     # front row off
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
