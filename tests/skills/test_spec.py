@@ -303,6 +303,13 @@ def _metering_pour(goal_kg: float = 0.025, before_kg: float = 0.100):
     return pour
 
 
+def _still_read(pour, ctx, mass: float) -> None:
+    """One control step of `pour`'s metered pour with the F/T settled at `mass` (its settle window full of it)."""
+    pour._recent.clear()
+    pour._recent.extend([mass] * pour._recent.maxlen)
+    pour._meter(ctx, mass)
+
+
 @pytest.mark.parametrize("sending_rad, metering_s, hurried", [(0.06, 1.0, False), (0.06, 7.0, True),
                                                              (0.2, 1.0, True)])
 def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(sending_rad, metering_s, hurried):
@@ -374,9 +381,7 @@ def test_within_a_few_balls_a_metered_pour_rolls_to_pour_from_the_lip_corner(rol
     pour._meter_t = gains.METER_READ_TIME
 
     def read(mass: float) -> None:
-        pour._recent.clear()
-        pour._recent.extend([mass] * pour._recent.maxlen)
-        pour._meter(held, mass)
+        _still_read(pour, held, mass)
 
     read(before_kg)  # the first still read: 25 g to go, outside METER_ROLL_WITHIN: a flick
     assert pour._flick_left > 0 and pour._roll_aim(gains) == 0.0
@@ -424,11 +429,9 @@ def test_once_rolled_a_metered_pour_flicks_on_from_no_more_than_meter_roll_flick
     pour = _metering_pour(goal_kg=0.025, before_kg=0.080)
     held = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
     pour._meter_t, pour.near, pour.flick_amplitude = gains.METER_READ_TIME, True, flicking_rad
-    pour._recent.extend([0.080] * pour._recent.maxlen)
-    pour._meter(held, 0.080)  # the first still read: 25 g to go, a flick
+    _still_read(pour, held, 0.080)  # the first still read: 25 g to go, a flick
     pour._flick_left = 0
-    pour._recent.extend([0.070] * pour._recent.maxlen)
-    pour._meter(held, 0.070)  # it sent 10 g: 15 g to go, 70 g in the scoop: roll in
+    _still_read(pour, held, 0.070)  # it sent 10 g: 15 g to go, 70 g in the scoop: roll in
     assert pour.rolled_from == 1 and pour._flick_left == 0
     expected = min(flicking_rad, roll_flick_rad) if roll_flick_rad else flicking_rad
     assert pour.flick_amplitude == pytest.approx(expected)
