@@ -15,8 +15,9 @@ from __future__ import annotations
 NS_PER_S = 1_000_000_000
 CONTROL_RATE = 30.0  # Hz: one env step, one policy act(), one dataset frame
 DEFAULT_FPS = 30  # frames per second of the datasets the project writes
-EPISODE_STEPS = 900  # an episode's default step limit: 30 s at 30 Hz (a robot carries and pours slower than the
-# person, and a metered pour of 100 g flicks for about 10 s); the env, the default suite and trials share it
+EPISODE_STEPS = 1200  # an episode's default step limit: 40 s at 30 Hz (a robot carries and pours slower than the
+# person: a metered pour of 100 g starts about 10 s in and flicks for up to 16 s, its unscoop may take 26 s before
+# it times out, and an episode must not end before its last skill); the env, the default suite and trials share it
 
 # ---------------------------------------------------------------- the camera (a Kinect over the table)
 CAMERA = "kinect"

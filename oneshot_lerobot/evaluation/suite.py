@@ -48,7 +48,7 @@ class EvalSuite:
     seed: int = 1000
     container_shift_m: float = 0.05  # each container moves up to +- this much per axis around the demo's position
     ball_count: tuple[int, int] = (270, 330)  # inclusive range the ball count of each episode is drawn from
-    max_episode_steps: int = EPISODE_STEPS  # 30 s at 30 Hz
+    max_episode_steps: int = EPISODE_STEPS  # 40 s at 30 Hz
     camera_every: int = 1  # the camera renders every k-th step (the image is held between)
     source: str = "<defaults>"  # where it was read from, for messages
 

@@ -133,10 +133,10 @@ class SkillGains:
     # (30 balls, 123 g): a heaped scoop rolled sheds balls over the low corner (design beds, 25 g from a full scoop
     # rolled at once: 3 of 8 pours of demo seed 303 overshot by 8 g, none level). Design beds at 100 g (suite seed
     # 3000, 72 beds, README: Coaching): 55 within +-5 g rolled, 40 level
-    METER_ROLL_FLICK: float = 0.0  # rad (0: as they were) the flicks start again from no more than this once rolled
-    # (rolled, they start at about 0.19 rad, and those of 0.16 rad or more sent three balls or more 17 times in 54).
-    # Off by default: on design beds at 0.12 rad the clusters went (4 in 91 sends) but the climb back ran pours
-    # out of time (27/36 against 30/36); with METER_TIMEOUT 16 s 60/72 against 55/72 (README: Coaching, the last ball)
+    METER_ROLL_FLICK: float = 0.12  # rad (0: as they were) the flicks start again from no more than this once rolled
+    # (rolled, they had started at about 0.19 rad, and those of 0.16 rad or more sent three balls or more 17 times
+    # in 54). On design beds at 0.12 rad the clusters went (4 in 91 sends) but the climb back ran pours out of the
+    # 12 s (27/36 against 30/36); with METER_TIMEOUT 16 s 60/72 against 55/72 (README: Coaching, the last ball)
     METER_ROLL_RATE: float = 0.5  # rad/s the roll is turned in (and out on the way back): a turn at once would throw the
     # front row off
     METER_TILT_STEP: float = 0.02  # rad the held tilt goes further each time the largest flick sent nothing
@@ -147,7 +147,8 @@ class SkillGains:
     METER_READ_MAX: float = 0.6  # s
     METER_STOP_SHORT: float = 0.004  # kg: the pour ends once the F/T says no more than this is left to go: less
     # than one ball (4.1 g), so the last flick never has to send off a fraction of one
-    METER_TIMEOUT: float = 12.0  # s of flicking at most: then the pour ends with what it delivered
+    METER_TIMEOUT: float = 16.0  # s of flicking at most: then the pour ends with what it delivered (12 s ran 4 of
+    # 36 rolled pours of 100 g out of time once METER_ROLL_FLICK climbs back from 0.12 rad)
     CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact
     GUARD_FORCE: float = 4.0  # N of contact that stops a guarded move
     GUARD_SPEED: float = 0.03  # m/s a guarded or contact move keeps going at after its path ended

@@ -7,5 +7,5 @@ episodes: 20              # episode i runs with seed + i
 seed: 1000
 container_shift_m: 0.05   # m, per axis, each container (at most 0.10)
 ball_count: [270, 330]    # inclusive range, drawn per episode
-max_episode_steps: 900    # 30 Hz steps: 30 s (a metered pour of 100 g flicks for about 10 s)
+max_episode_steps: 1200   # 30 Hz steps: 40 s (a metered pour of 100 g starts about 10 s in, flicks up to 16 s)
 camera_every: 3           # the camera renders every k-th step (10 Hz), the image is held between (1..30)
