@@ -33,10 +33,13 @@ def _run(*args, timeout=600):
 
 # ------------------------------------------------------------------------------------------------ suites
 def test_shipped_suites_parse():
+    from oneshot_lerobot.constants import EPISODE_STEPS
     from oneshot_lerobot.evaluation.suite import DEFAULT_SUITE, load_suite
 
     default = load_suite(DEFAULT_SUITE)
     assert default.container_shift_m == 0.05 and default.ball_count == (270, 330) and default.episodes == 20
+    # the shipped YAML writes the step limit out again: it must stay the one the env and the trials default to
+    assert default.max_episode_steps == EPISODE_STEPS
     smoke = load_suite(REPO_ROOT / "eval" / "smoke.yaml")
     assert smoke.name == "smoke" and smoke.ball_count[1] <= 60 and smoke.max_episode_steps <= 60
     assert default.replace(episodes=3, seed=None).episodes == 3

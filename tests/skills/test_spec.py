@@ -310,9 +310,9 @@ def _still_read(pour, ctx, mass: float) -> None:
     pour._meter(ctx, mass)
 
 
-@pytest.mark.parametrize("sending_rad, time_share, hurried", [(0.06, 0.1, False), (0.06, 0.6, True),
-                                                             (0.2, 0.1, True)])
-def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(sending_rad, time_share, hurried):
+@pytest.mark.parametrize("sending_rad, hurry_share, hurried", [(0.06, 0.2, False), (0.06, 1.2, True),
+                                                              (0.2, 0.2, True)])
+def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time(sending_rad, hurry_share, hurried):
     """Within METER_NEAR of the goal the flicks start again from the gentlest (the slow climb shakes the balls to the
     lip one by one); a pour already past METER_HURRY_SHARE of its time, or one whose last sending flick is so large
     that the climb back would take more than METER_NEAR_CLIMB_MAX flicks, starts them at METER_NEAR_RESTART of that
@@ -327,7 +327,7 @@ def test_near_the_goal_a_metered_pour_restarts_gently_unless_it_is_short_of_time
     pour._meter(held, 0.100)  # the first still read: a flick is commanded
     while pour._flick_left:
         pour._meter(held, 0.100)
-    pour._meter_t = time_share * gains.METER_TIMEOUT  # the share of the pour's time gone (HURRY_SHARE: 0.5)
+    pour._meter_t = hurry_share * gains.METER_HURRY_SHARE * gains.METER_TIMEOUT  # time gone, in hurry thresholds
     pour._meter(held, 0.080)  # that flick sent 20 g: 5 g to go, within METER_NEAR
     assert pour.near and pour.flick_log == [(sending_rad, pytest.approx(0.020))]
     expected = gains.METER_NEAR_RESTART * sending_rad if hurried else gains.METER_FLICK_MIN
