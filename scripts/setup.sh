@@ -3,7 +3,8 @@
 #  - Debian packages: ffmpeg (torchcodec's video decoding) and Mesa's EGL/OSMesa (MuJoCo's off-screen rendering),
 #    installed with apt-get when missing and apt is usable (root, or sudo without a password);
 #  - .venv with Python 3.11 and this package installed editable with its test extra.
-# A stamp file records the hash of pyproject.toml, so a second run costs a second.
+#    at the versions pinned in constraints.txt (the whole dependency tree, so every checkout resolves the same);
+# A stamp file records the hash of pyproject.toml and constraints.txt, so a second run costs a second.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,14 +34,14 @@ if ! command -v "$PYTHON" >/dev/null 2>&1; then
   echo "setup: error: $PYTHON not found; install Python 3.11 (lerobot 0.4.4 is the newest release for it)" >&2
   exit 2
 fi
-want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+want=$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ]; then
   exit 0
 fi
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 echo "setup: installing oneshot-lerobot and its dependencies into $VENV (lerobot pulls torch 2.10, a CUDA build of ~8.6 GB: several minutes the first time)"
 "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
-"$VENV/bin/python" -m pip install -q -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
+"$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
 "$VENV/bin/python" -c "import oneshot_lerobot, mujoco, rosbags, lerobot" 
 echo "$want" > "$STAMP"
 echo "setup: done"

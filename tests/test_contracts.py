@@ -180,3 +180,37 @@ def test_ruff_is_clean():
     proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", "."], capture_output=True, text=True,
                           cwd=REPO_ROOT, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-1000:]
+
+
+def _constraints() -> dict[str, str]:
+    from packaging.utils import canonicalize_name
+
+    pins = {}
+    for line in (REPO_ROOT / "constraints.txt").read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            assert version, f"constraints.txt: {line!r} is not a pin (name==version)"
+            pins[canonicalize_name(name)] = version
+    return pins
+
+
+def test_constraints_pin_every_dependency_within_pyprojects_bounds_and_as_installed():
+    """setup.sh installs with constraints.txt so that every checkout resolves the same tree (the figures repeat):
+    each requirement of pyproject.toml (test extra included) is pinned there, inside pyproject's own bounds, and the
+    environment the tests run in is the pinned one."""
+    import tomllib
+    from importlib.metadata import version
+
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    project = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["project"]
+    pins = _constraints()
+    requirements = [Requirement(r) for r in project["dependencies"] + project["optional-dependencies"]["test"]]
+    for req in requirements:
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} (pyproject.toml) has no pin in constraints.txt: regenerate it"
+        assert req.specifier.contains(pins[name], prereleases=True), f"{req.name}=={pins[name]} outside {req}"
+        assert version(req.name) == pins[name], f"installed {req.name} {version(req.name)} is not the pinned one"
+    assert "constraints.txt" in (REPO_ROOT / "scripts" / "setup.sh").read_text()
