@@ -79,6 +79,10 @@ class SkillGains:
     UNSCOOP_RETURN_TIME_SCALE: float = 1.5  # the emptied scoop orients back at this fraction of the person's speed
     POUR_LIP_CLEARANCE: float = 0.01  # m: at the pour's peak the scoop's lowest point this far above the goal
     # container's rim (lowered, in proportion to the tilt, where the demonstration poured higher); < 0: as demonstrated
+    RETRACT_LIP_RAISE: float = 0.5  # share of a loaded lift over which the lip turns up to CARRY_LIP_ELEVATION (0:
+    # lifted as demonstrated, the lip near level: the balls heaped above the walls rolled off the front, dropped onto
+    # the bed and bounced over the source's wall, 4-12 g on 5 of 12 design beds of demo seed 303 coached to 100 g;
+    # none with 0.5, README: Coaching)
     TRANSPORT_TIME_SCALE: float = 3.0  # the robot carries the loaded scoop slower than the person did (about 0.7 m/s)
     CARRY_LIP_ELEVATION: float = 0.3  # rad: the scoop's lip at least this far above its back while carried, so what is
     # heaped above the walls rolls back, not off the open front (the demonstrations carried at 0.07-0.14); < 0: as
@@ -350,6 +354,19 @@ def pitch_along(quats: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.stack([quat_mul(q, yaw_pitch_quat(0.0, float(p))) for q, p in zip(quats, pitch)])
 
 
+def lip_raised(quats: np.ndarray, least: float, weights: np.ndarray | None = None) -> np.ndarray:
+    """`quats` pitched (about the tool's y axis) so that the scoop's lip is at least `least` rad above its back,
+    by `weights` (0..1 per pose, default 1) of the pitch each pose lacks; `least` < 0 leaves them as they are."""
+    if least < 0:
+        return quats
+    weights = np.ones(len(quats)) if weights is None else weights
+    out = []
+    for q, w in zip(quats, weights):
+        elevation = math.asin(float(np.clip(quat_to_matrix(q)[2, 0], -1.0, 1.0)))
+        out.append(quat_mul(q, yaw_pitch_quat(0.0, -w * (least - elevation))) if elevation < least else q)
+    return np.stack(out)
+
+
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     n = float(np.linalg.norm(v))
     return v * (limit / n) if n > limit else v
@@ -374,14 +391,7 @@ class Transport(Skill):
         """Carried with the lip at least CARRY_LIP_ELEVATION above the back (a pitch about the tool's y axis), so
         what is heaped above the walls rolls back into the bowl rather than off the open front."""
         pos, quats = super().world_path(ctx)
-        least = ctx.gains.CARRY_LIP_ELEVATION
-        if least < 0:
-            return pos, quats
-        out = []
-        for q in quats:
-            elevation = math.asin(float(np.clip(quat_to_matrix(q)[2, 0], -1.0, 1.0)))
-            out.append(quat_mul(q, yaw_pitch_quat(0.0, -(least - elevation))) if elevation < least else q)
-        return pos, np.stack(out)
+        return pos, lip_raised(quats, ctx.gains.CARRY_LIP_ELEVATION)
 
 
 class Grasp(Skill):
@@ -394,6 +404,17 @@ class Retract(Skill):
     """Lift the tool out of the reference object; s* includes the demonstrated tool state (filled or empty)."""
 
     name = "retract"
+
+    def world_path(self, ctx):
+        """A loaded scoop's lip turns up to CARRY_LIP_ELEVATION as it lifts (none at the bed, all of it once
+        RETRACT_LIP_RAISE of the lift has passed): the demonstrated lift held the lip near level, and the balls heaped above the walls
+        rolled off the front, fell onto the bed from the height of the lift and bounced over the source's wall."""
+        pos, quats = super().world_path(ctx)
+        share = ctx.gains.RETRACT_LIP_RAISE
+        if share <= 0 or self.goal_state.get("tool_state") != "filled" or len(quats) < 2:
+            return pos, quats
+        ramp = np.clip(np.linspace(0.0, 1.0 / share, len(quats)), 0.0, 1.0)
+        return pos, lip_raised(quats, ctx.gains.CARRY_LIP_ELEVATION, ramp)
 
     def goal_reached(self, ctx, state, error) -> bool:
         if not self.pose_reached(ctx, error):

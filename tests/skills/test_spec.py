@@ -210,6 +210,32 @@ def test_transport_carries_the_scoop_with_its_lip_raised():
         assert _pitch_between(q, q0)[[0, 2]] == pytest.approx([0.0, 0.0], abs=1e-9)
 
 
+def test_a_loaded_retract_turns_the_lip_up_to_the_carry_elevation_as_it_lifts():
+    import dataclasses
+
+    from oneshot_lerobot.skills.library import Retract, Skill
+
+    ctx = _context()
+    ctx = dataclasses.replace(ctx, gains=dataclasses.replace(ctx.gains, RETRACT_LIP_RAISE=0.5))
+    least = ctx.gains.CARRY_LIP_ELEVATION
+    spec = SkillSpec.from_json(_entry("retract", pitch_end=0.0))  # lifted with the lip level, as the person did
+    demo_pos, demo_quat = Skill.world_path(Retract(spec, FPS), ctx)
+    pos, quat = Retract(spec, FPS).world_path(ctx)
+    assert np.array_equal(pos, demo_pos)
+    elevations = np.array([_lip_elevation(q) for q in quat])
+    assert elevations[0] == pytest.approx(0.0, abs=1e-9)  # at the bed as demonstrated
+    assert np.all(np.diff(elevations) >= -1e-12) and elevations[len(quat) // 2:] == pytest.approx(least, abs=1e-9)
+    assert 0.0 < elevations[len(quat) // 4] < least  # turned up gradually over the first half of the lift
+    for q, q0 in zip(quat, demo_quat):  # a pitch about the tool's own y axis, nothing else
+        assert _pitch_between(q, q0)[[0, 2]] == pytest.approx([0.0, 0.0], abs=1e-9)
+    entry = _entry("retract", pitch_end=0.0)
+    entry["goal_state"]["tool_state"] = "empty"  # nothing to keep in: lifted as demonstrated
+    _, empty = Retract(SkillSpec.from_json(entry), FPS).world_path(ctx)
+    assert np.array_equal(empty, demo_quat)
+    off = dataclasses.replace(ctx, gains=dataclasses.replace(ctx.gains, RETRACT_LIP_RAISE=0.0))
+    assert np.array_equal(Retract(spec, FPS).world_path(off)[1], demo_quat)
+
+
 def test_unscoop_pours_from_just_above_the_rim_and_leaves_and_returns_as_demonstrated():
     from oneshot_lerobot.skills.library import Skill, Unscoop
 
