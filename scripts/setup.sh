@@ -2,8 +2,8 @@
 # Sets up everything `make demo` and `make test` need, and only what is missing:
 #  - Debian packages: ffmpeg (torchcodec's video decoding) and Mesa's EGL/OSMesa (MuJoCo's off-screen rendering),
 #    installed with apt-get when missing and apt is usable (root, or sudo without a password);
-#  - .venv with Python 3.11 and this package installed editable with its test extra.
-#    at the versions pinned in constraints.txt (the whole dependency tree, so every checkout resolves the same);
+#  - .venv with Python 3.11 and this package installed editable with its test extra, its dependencies at the
+#    versions pinned in constraints.txt (the whole dependency tree, so every checkout resolves the same).
 # A stamp file records the hash of pyproject.toml and constraints.txt, so a second run costs a second.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -354,6 +354,12 @@ def pitch_along(quats: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return np.stack([quat_mul(q, yaw_pitch_quat(0.0, float(p))) for q, p in zip(quats, pitch)])
 
 
+def lip_elevation(quat: np.ndarray) -> float:
+    """The angle (rad) of the scoop's floor to the horizontal in the tool orientation `quat`, positive with the open
+    front (the tool's +x, `tool_hull`) up."""
+    return math.asin(float(np.clip(quat_to_matrix(quat)[2, 0], -1.0, 1.0)))
+
+
 def lip_raised(quats: np.ndarray, least: float, weights: np.ndarray | None = None) -> np.ndarray:
     """`quats` pitched (about the tool's y axis) so that the scoop's lip is at least `least` rad above its back,
     by `weights` (0..1 per pose, default 1) of the pitch each pose lacks; `least` < 0 leaves them as they are."""
@@ -362,7 +368,7 @@ def lip_raised(quats: np.ndarray, least: float, weights: np.ndarray | None = Non
     weights = np.ones(len(quats)) if weights is None else weights
     out = []
     for q, w in zip(quats, weights):
-        elevation = math.asin(float(np.clip(quat_to_matrix(q)[2, 0], -1.0, 1.0)))
+        elevation = lip_elevation(q)
         out.append(quat_mul(q, yaw_pitch_quat(0.0, -w * (least - elevation))) if elevation < least else q)
     return np.stack(out)
 
@@ -407,8 +413,9 @@ class Retract(Skill):
 
     def world_path(self, ctx):
         """A loaded scoop's lip turns up to CARRY_LIP_ELEVATION as it lifts (none at the bed, all of it once
-        RETRACT_LIP_RAISE of the lift has passed): the demonstrated lift held the lip near level, and the balls heaped above the walls
-        rolled off the front, fell onto the bed from the height of the lift and bounced over the source's wall."""
+        RETRACT_LIP_RAISE of the lift has passed): the demonstrated lift held the lip near level, and the balls
+        heaped above the walls rolled off the front, fell onto the bed from the height of the lift and bounced over
+        the source's wall."""
         pos, quats = super().world_path(ctx)
         share = ctx.gains.RETRACT_LIP_RAISE
         if share <= 0 or self.goal_state.get("tool_state") != "filled" or len(quats) < 2:
@@ -752,7 +759,7 @@ class Unscoop(Skill):
         """The angle (rad) of the scoop's floor to the horizontal at path index `u`, positive with the open front
         (the tool's +x, `tool_hull`) up: from the commanded pose, so the robot knows it from its own kinematics."""
         _, quat = sample(self.path_pos, self.path_quat, u)
-        return math.asin(float(np.clip(quat_to_matrix(quat)[2, 0], -1.0, 1.0)))
+        return lip_elevation(quat)
 
     def _meter(self, ctx, mass: float) -> None:
         """One control step of the metered pour: command the flick, or, held still for METER_READ_TIME, read the
