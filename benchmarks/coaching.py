@@ -5,9 +5,11 @@ For each demo seed (its self-evaluated policy, cached by benchmarks/selfeval.py 
 - `--pour metered` (the default, as `oneshot coach`): the pour is metered to the goal (flicked out and weighed with
   the F/T after each flick, `unscoop.pour_goal`). The partial goals (--goals-g, default 15 25 35 g) are coached with
   the paper's input, the unscoop on pitch, down; the full goal (--full-goal-g, the paper's 100 g, more than the
-  demonstrated scoop carries on some beds) on the scoop, z, down (a deeper scoop carries more; the metered pour
-  then delivers the goal of it), as the issue says; that bandit is rewarded on the payload the F/T weighed the
-  scoop carrying to the pour, aimed 20-40 g above the goal (`bandit.CARRY_RESERVE_KG`, as `oneshot coach`);
+  demonstrated scoop carries on some beds) on the scoop, z (a deeper scoop carries more; the metered pour then
+  delivers the goal of it), as the issue says; that bandit is rewarded on the payload the F/T weighed the scoop
+  carrying to the pour, aimed 20-40 g above the goal (`bandit.CARRY_RESERVE_KG`, as `oneshot coach`). Its
+  direction is the one a person watching the bed's uncoached trial gives (`bandit.scoop_direction`, as make
+  demo): down, dig deeper, unless the F/T weighed the scoop carrying more than that band, then up;
 - `--pour open` (the pour of before: all that leaves at the coached tilt): the partial goals are coached on the
   scoop, z, up (a shallower scoop carries less), the full goal on the scoop, z, in the direction a person watching
   the uncoached trial would say (down where it delivered less, up where more): an open pour of this open-front
@@ -82,11 +84,14 @@ def ft_errors_g(eval_info: dict) -> list[float]:
 
 
 def coach_direction(pour: str, table: ArmTable, bed: int, goal_kg: float, *, partial: bool) -> str:
-    """The coached direction for a goal: metered, down (the paper's input on the pour; a deeper scoop for the full
-    goal); open, up for a partial goal (a shallower scoop), and for the full goal what a person watching the
-    uncoached trial on `bed` says: more (down) or less (up)."""
+    """The coached direction for a goal, as a person watching the uncoached trial on `bed` would give it. Metered:
+    the paper's input, down, on the pour; for the full goal, the scoop's depth by what the F/T weighed it carrying
+    (`bandit.scoop_direction`, as make demo: down, dig deeper, unless it carries more than its band). Open: up for
+    a partial goal (a shallower scoop), and for the full goal more (down) or less (up) by what it delivered."""
+    from oneshot_lerobot.learning.bandit import scoop_direction
+
     if pour == "metered":
-        return "down"
+        return "down" if partial else scoop_direction(table.uncoached[bed][3], goal_kg)
     if partial:
         return "up"
     return "down" if table.uncoached[bed][1] < goal_kg else "up"

@@ -629,7 +629,7 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
 
     from .evaluation import evaluate
     from .evaluation.coaching import CoachInput, coach
-    from .learning.bandit import carry_band
+    from .learning.bandit import scoop_direction
 
     goal_kg = DEMO_COACH_GOAL_G / 1000.0
     delivered_g = float(tuned_eval.info["aggregated"]["median_transferred_g"])
@@ -638,9 +638,8 @@ def _demo_coaching(args: argparse.Namespace, out_dir: Path, tuned: Path, tuned_e
     # issue's "dig deeper") unless it already carries more than the band's top
     carried = [e["ft_estimate_g"]["carried_g"] for e in tuned_eval.info["per_episode"]
                if (e.get("ft_estimate_g") or {}).get("carried_g") is not None]
-    target_kg, band_kg = carry_band(goal_kg)
     carried_g = statistics.median(carried) if carried else float("nan")
-    direction = "up" if carried_g > 1000 * (target_kg + band_kg) else "down"
+    direction = scoop_direction(carried_g / 1000 if carried else None, goal_kg)
     scooped = out_dir / "policy_coached_scoop"
     coached = out_dir / "policy_coached"
     # the scoop's depth with the model-based bandit (benchmarks/coaching.py, demo seed 0: it met 100 g on 3 of 3

@@ -112,6 +112,15 @@ def carry_band(goal_kg: float) -> tuple[float, float]:
     return goal_kg + (lo + hi) / 2, (hi - lo) / 2
 
 
+def scoop_direction(carried_kg: float | None, goal_kg: float) -> str:
+    """The direction a person watching an uncoached trial gives the scoop's depth (z) ahead of a metered pour:
+    "down" (dig deeper) unless the F/T already weighed the scoop carrying more than the top of its `carry_band`,
+    then "up". The metered pour delivers the goal of any payload above it, so only the band matters; a trial whose
+    carry was not weighed (None) is coached down, the issue's "dig deeper"."""
+    target_kg, half_kg = carry_band(goal_kg)
+    return "up" if carried_kg is not None and carried_kg > target_kg + half_kg else "down"
+
+
 def coach_arms(axis: str, direction: str) -> tuple[float, ...]:
     """The arms (offsets, m or rad) along `axis` in `direction`."""
     sign = direction_sign(axis, direction)

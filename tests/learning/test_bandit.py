@@ -254,3 +254,17 @@ def test_on_the_carried_payload_an_arm_that_missed_the_goal_never_answers_over_o
     assert in_band_missed < met_heavy < 0 and bandit.greedy() == 20
     both = bandit.update(CoachTrial(2, 14, goal + 0.002, target - band / 2))
     assert both == bandit.settings.c1 and bandit.greedy() == 14
+
+
+def test_the_scoops_coached_direction_follows_what_the_ft_weighed_it_carrying_against_its_band():
+    """A person watching the uncoached trial asks for a deeper scoop (down) when it carried at most the band's top,
+    a shallower one (up) above it, and down when nothing was weighed."""
+    from oneshot_lerobot.learning.bandit import carry_band, scoop_direction
+
+    goal = 0.100
+    target, band = carry_band(goal)
+    assert scoop_direction(target + band + 0.001, goal) == "up"
+    assert scoop_direction(target + band - 0.001, goal) == "down"
+    assert scoop_direction(goal - 0.030, goal) == "down"
+    assert scoop_direction(None, goal) == "down"
+    assert scoop_direction(target + band + 0.001, goal + 0.010) == "down"  # the band moves with the goal
