@@ -9,6 +9,8 @@ wrist F/T says was delivered, and two ways of choosing the next arm.
   a far one.
 - `method="epsilon"`, the paper's: epsilon-greedy on the running mean reward per arm, epsilon decaying per epoch
   (epoch = EPOCH_TRIALS trials), untried arms valued 0 (above any miss: each is tried before a miss is repeated).
+  While no arm has met the goal it sweeps from the best tried arm, a stride of about a tenth of the arms at a time
+  (`sweep_stride`), then the neighbours inside the bracket.
 - `method="model"`, beyond the paper: it uses the arms' order (more tilt pours more, a deeper scoop carries more,
   a scoop moved up less: `expected_order`, until two tried arms give the data's slope). While every trial fell
   short (or overshot) it steps beyond the tried range (to the side with more untried arms where every tried arm
@@ -51,6 +53,7 @@ SIGNS = {"+": 1.0, "-": -1.0, "positive": 1.0, "negative": -1.0}  # any axis: th
 # pitch is nose-down positive: the coach's "pitch down" tilts the lip down
 AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), ("up", "down"),  # x y z
                                         ("left", "right"), ("down", "up"), ("left", "right"))))  # roll pitch yaw
+SWEEP_STEPS = 10  # epsilon-greedy's coarse sweep crosses the arms in about this many steps (`sweep_stride`)
 BANDIT_FORMAT = "oneshot-lerobot coaching v1"
 GOAL_TOLERANCE_KG = 0.005  # the goal band, +-5 g: the issue's figure, the reward's c1 band and convergence
 CONVERGED_RUN = 3  # greedy trials in a row inside the band that make a run converged
@@ -110,6 +113,12 @@ def carry_band(goal_kg: float) -> tuple[float, float]:
     `goal_kg`: the middle and half the width of CARRY_RESERVE_KG above the goal."""
     lo, hi = CARRY_RESERVE_KG
     return goal_kg + (lo + hi) / 2, (hi - lo) / 2
+
+
+def sweep_stride(arms: int) -> int:
+    """How many arms epsilon-greedy's sweep steps before any arm met the goal (`CoachBandit._nearest_untried`):
+    about a tenth of the range, at least one (the 13 pour arms: one; the 40 move arms: four, 2 mm)."""
+    return max(1, arms // SWEEP_STEPS)
 
 
 def scoop_direction(carried_kg: float | None, goal_kg: float) -> str:
@@ -278,10 +287,21 @@ class CoachBandit:
         return self._choose_model(explore)
 
     def _nearest_untried(self, untried: np.ndarray) -> int:
-        """The untried arm next to the best tried one (the middle arm first): a sweep from where it is best."""
+        """The next arm of a sweep from where it is best (the middle arm first), coarse then fine: the untried arm a
+        stride (`sweep_stride`) from the best tried one, on a side where no tried arm lies in between, else the
+        untried arm nearest it. One arm at a time, forty half-millimetre arms took most of 12 trials to cross the
+        5-10 mm from the middle arm to the band (demo seed 303); the stride crosses it in two or three trials, and
+        the neighbours then refine inside the bracket."""
         if not self.records:
             return len(self.arms) // 2
         best = int(np.argmax(np.where(self.counts > 0, self.values, -np.inf)))
+        tried = np.flatnonzero(self.counts > 0)
+        stride = sweep_stride(len(self.arms))
+        for side in (-1, 1):
+            arm = int(np.clip(best + side * stride, 0, len(self.arms) - 1))
+            between = tried[(tried - best) * side > 0]
+            if arm != best and self.counts[arm] == 0 and not np.any(np.abs(between - best) < abs(arm - best)):
+                return arm
         return int(untried[np.argmin(np.abs(untried - best))])
 
     def _choose_model(self, explore: bool) -> int:

@@ -268,3 +268,19 @@ def test_the_scoops_coached_direction_follows_what_the_ft_weighed_it_carrying_ag
     assert scoop_direction(goal - 0.030, goal) == "down"
     assert scoop_direction(None, goal) == "down"
     assert scoop_direction(target + band + 0.001, goal + 0.010) == "down"  # the band moves with the goal
+
+
+def test_epsilon_greedy_sweeps_forty_arms_coarse_then_fine_until_an_arm_meets_the_goal():
+    """With nothing met yet, the sweep steps a tenth of the range (4 of 40 arms) from the best tried arm, on the
+    sides not yet bracketed, then refines next to it, and plays the arm that met the goal."""
+    from oneshot_lerobot.learning.bandit import BanditSettings, sweep_stride
+
+    arms = coach_arms("z", "down")
+    assert len(arms) == 40 and sweep_stride(len(arms)) == 4 and sweep_stride(13) == 1
+    bandit = CoachBandit(arms, 0.090, "epsilon", BanditSettings(epsilon0=0.0, epsilon_min=0.0))
+    chosen = []
+    for t in range(7):
+        arm = bandit.choose(t)
+        chosen.append(arm)
+        bandit.update(CoachTrial(t, arm, 0.004 * arm))  # 4 g more per arm: 22 and 23 meet the goal, 24 does not
+    assert chosen == [20, 16, 24, 28, 23, 23, 23]
