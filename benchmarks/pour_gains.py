@@ -9,7 +9,7 @@ pour costs about a third of an episode. Printed per set beside the default: with
 truth, spilled <= 10 g), overshot, short. Beds come from suite seed --bed-seed (keep them apart from the
 benchmarks' eval seeds, 1000+).
 
-Run:  .venv/bin/python benchmarks/pour_gains.py --seeds 202 --scoop-z-mm -6.5 --goal-g 100 --beds 12 \
+Run:  .venv/bin/python benchmarks/pour_gains.py --seeds 202 --scoop-z-mm -6.5 --goal-g 100 --beds 12 [--pour-pitch-rad 0.6] \
           --gains '{"gentle": {"METER_LAST": 0.009, "METER_LAST_BACKOFF": 0.85, "METER_LAST_GROWTH": 1.07}}'
 """
 
@@ -52,6 +52,10 @@ def main() -> int:
     ap.add_argument("--scoop-z-mm", type=float, nargs="+", default=[0.0],
                     help="the scoop's coach_z per demo seed (mm, negative: deeper), one value or one per seed")
     ap.add_argument("--goal-g", type=float, default=100.0)
+    ap.add_argument("--pour-pitch-rad", type=float, default=0.0,
+                    help="the unscoop's coach_pitch in the replays (rad, nose down): a coached partial goal's arm "
+                         "(e.g. 0.6); the pour meters where the floor is near level, whose pose along the path "
+                         "depends on it")
     ap.add_argument("--beds", type=int, default=12)
     ap.add_argument("--bed-seed", type=int, default=3000)
     ap.add_argument("--gains", default="{}", help="JSON: set name -> {gain: value}; the default gains always run")
@@ -86,7 +90,8 @@ def main() -> int:
         captures = pickle.loads(store.read_bytes()) if store.is_file() else {}
 
         def job(policy: Path, bed: int, branch: bytes | None):
-            return trial_job(policy, twin, suite, sequence, pour, coach_parameter("pitch"), 0.0, bed,
+            pitch = args.pour_pitch_rad if branch is not None else 0.0  # the capture ends before the pour
+            return trial_job(policy, twin, suite, sequence, pour, coach_parameter("pitch"), pitch, bed,
                              branch=branch, capture=branch is None, trace=False, pour_goal_kg=goal)
 
         todo = [b for b in beds if b not in captures]
