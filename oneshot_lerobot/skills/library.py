@@ -149,8 +149,13 @@ class SkillGains:
     METER_READ_TIME: float = 0.25  # s the scoop is held still after a flick before the F/T is read, and then until
     # the reading has settled (WEIGH_SETTLE_MASS), or METER_READ_MAX has passed
     METER_READ_MAX: float = 0.6  # s
-    METER_STOP_SHORT: float = 0.004  # kg: the pour ends once the F/T says no more than this is left to go: less
-    # than one ball (4.1 g), so the last flick never has to send off a fraction of one
+    METER_STOP_SHORT: float = 0.0047  # kg: the pour ends once the F/T says no more than this is left to go:
+    # inside the coach's +-5 g band (learning.bandit.GOAL_TOLERANCE_KG) by 0.3 g, about the F/T's median error on
+    # a delivered quantity. Another flick from a heap sends three balls or more now and then, so a pour already
+    # inside the band stops there: with 4 g (just under a ball) a 25 g pour five balls in (20.5 g, 4.5 g to go)
+    # flicked again, and all 6 overshoots of demo seed 202's coached 25 g evals (32.9 and 41.1 g) were that
+    # flick sending 12-21 g. At 15, 35 and 100 g no whole number of balls lies 4.0-4.7 g short of the goal, so
+    # there only a read at least 1 g heavy could stop a pour a ball earlier than before
     METER_TIMEOUT: float = 16.0  # s of flicking at most: then the pour ends with what it delivered (12 s ran 4 of
     # 36 rolled pours of 100 g out of time once METER_ROLL_FLICK climbs back from 0.12 rad)
     CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact
@@ -592,7 +597,8 @@ class Unscoop(Skill):
     (below what last sent balls off). Within METER_ROLL_WITHIN of the goal the scoop first rolls about its lip's
     axis (METER_ROLL): the balls left gather against one side wall, and the flicks pour from the lip's low corner,
     where the front row is a ball or two wide, not the five of a level floor (a cluster of three from 23 balls is
-    a miss at 100 g). The pour ends once the goal has left to within METER_STOP_SHORT, the scoop is empty or
+    a miss at 100 g). The pour ends once the goal has left to within METER_STOP_SHORT (inside the coach's band:
+    one more flick from a heap may send a cluster past it), the scoop is empty or
     METER_TIMEOUT has passed. Then the scoop rolls back and turns back the way it came, keeping the rest, and is
     weighed."""
 

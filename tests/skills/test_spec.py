@@ -489,3 +489,21 @@ def test_the_pour_reads_the_payload_only_once_the_reading_has_settled():
     pour._recent = [0.097] * window
     assert pour._weighed(unsettled, held=gains.POUR_WEIGH_TIME)
     assert not pour._weighed(unsettled, held=gains.POUR_WEIGH_TIME / 2)  # arrived just now: it may still decelerate
+
+
+@pytest.mark.parametrize("ft_delivered_kg, ends", [(0.0202, False), (0.0204, True), (0.0206, True), (0.0246, True)])
+def test_a_metered_pour_ends_once_the_ft_says_it_is_inside_the_coachs_band(ft_delivered_kg, ends):
+    """A 25 g pour five balls in (20.5 g, 4.5 g to go) stops there rather than flick a heap once more (the flick
+    that sent three balls or more past the band): it ends once the F/T says no more than METER_STOP_SHORT is left
+    to go, inside the coach's +-5 g band; a read further off goes on flicking."""
+    from oneshot_lerobot.learning.bandit import GOAL_TOLERANCE_KG
+    from oneshot_lerobot.skills.library import METER, RETURN, SkillGains
+
+    gains = SkillGains()
+    assert gains.METER_STOP_SHORT < GOAL_TOLERANCE_KG  # a pour that stops by its own read stops inside the band
+    pour = _metering_pour(goal_kg=0.025, before_kg=0.100)
+    ctx = SimpleNamespace(gains=gains, dt=1 / FPS, payload=SimpleNamespace(still_for=1.0))
+    pour._meter_t = gains.METER_READ_TIME
+    _still_read(pour, ctx, 0.100 - ft_delivered_kg)
+    assert pour.phase == (RETURN if ends else METER)
+    assert pour.metered == ends and (pour._flick_left > 0) != ends  # ended metered, or the next flick commanded
