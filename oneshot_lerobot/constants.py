@@ -80,6 +80,8 @@ DEFAULT_TASK = "scoop steel balls from the source container into the target cont
 # ---------------------------------------------------------------- the task's success (scored from ground truth)
 SUCCESS_MIN_TRANSFER_KG = 0.040  # at least this much in the target container
 SUCCESS_MAX_SPILL_KG = 0.010  # at most this much outside every container
+GOAL_TOLERANCE_KG = 0.005  # a coached goal's band, +-5 g: the issue's figure, the bandit's c1 band and convergence,
+# and where the metered pour stops (skills.library.SkillGains.METER_STOP_SHORT)
 
 # ---------------------------------------------------------------- the twin as a gym env
 GYM_ID = "oneshot_lerobot/Scooping-v0"

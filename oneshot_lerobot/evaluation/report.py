@@ -84,8 +84,7 @@ def per_episode_entry(m: EpisodeMetrics, video_path: str | None) -> dict[str, An
 def within_goal(transferred_kg: float, spilled_kg: float, goal_kg: float) -> bool:
     """A coached goal met by one episode: |transferred - goal| within the coaching band (+-5 g) and no more spilled
     than success allows (ground truth). The eval's and the coaching benchmark's one rule."""
-    from ..constants import SUCCESS_MAX_SPILL_KG
-    from ..learning.bandit import GOAL_TOLERANCE_KG
+    from ..constants import GOAL_TOLERANCE_KG, SUCCESS_MAX_SPILL_KG
 
     return abs(transferred_kg - goal_kg) <= GOAL_TOLERANCE_KG and spilled_kg <= SUCCESS_MAX_SPILL_KG
 
@@ -169,7 +168,7 @@ def summary_lines(info: dict[str, Any], out: Path | None = None) -> list[str]:
     lines.append(f"  success rate {agg['pc_success']:.1f}% ({agg['n_success']}/{agg['n_episodes']}); success = "
                  f"{info['oneshot']['success_definition']}")
     if agg.get("goal_g") is not None:
-        from ..learning.bandit import GOAL_TOLERANCE_KG
+        from ..constants import GOAL_TOLERANCE_KG
 
         band_g, spill_g = GOAL_TOLERANCE_KG * G_PER_KG, _success_thresholds()[1] * G_PER_KG
         lines.append(f"  goal {agg['goal_g']:g} g (the policy's metered pour): within +-{band_g:g} g with at most "

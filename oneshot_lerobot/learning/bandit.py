@@ -37,6 +37,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from ..constants import GOAL_TOLERANCE_KG
 from ..errors import OneShotError
 from ..skills.spec import COACH_AXES, COACH_ROTATIONS
 
@@ -55,7 +56,6 @@ AXIS_DIRECTIONS = dict(zip(COACH_AXES, (("forward", "back"), ("left", "right"), 
                                         ("left", "right"), ("down", "up"), ("left", "right"))))  # roll pitch yaw
 SWEEP_STEPS = 10  # epsilon-greedy's coarse sweep crosses the arms in about this many steps (`sweep_stride`)
 BANDIT_FORMAT = "oneshot-lerobot coaching v1"
-GOAL_TOLERANCE_KG = 0.005  # the goal band, +-5 g: the figure, the reward's c1 band and convergence
 CONVERGED_RUN = 3  # greedy trials in a row inside the band that make a run converged
 QUANTITIES = ("delivered", "carried")  # what a coaching's reward reads (module doc)
 # kg above the goal: the band a skill coached ahead of a metered pour aims the carried payload at. Its floor is the

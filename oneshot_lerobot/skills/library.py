@@ -27,6 +27,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..constants import GOAL_TOLERANCE_KG
 from ..geometry import (
     min_jerk,
     pose_from_xyzw,
@@ -42,6 +43,7 @@ from .poses import sample, smooth_trajectory
 from .spec import COACH_ROTATIONS, COACH_TRANSLATIONS, POUR_GOAL, POUR_SKILL, SCOOP_WAYPOINTS, SkillSpec
 
 KINEMATIC, FORCE = "kinematic", "force"
+METER_BAND_MARGIN = 0.0003  # kg a metered pour stops inside the coach's band (METER_STOP_SHORT)
 ROLL_ROUNDING = 1e-9  # relative: a roll's last step within this of the target arrives
 WEIGH_BEFORE, TILT, HOLD, METER, RETURN = "weigh_before", "tilt", "hold", "meter", "return"  # the unscoop's phases
 GOAL, TIMEOUT = "goal", "timeout"
@@ -149,13 +151,13 @@ class SkillGains:
     METER_READ_TIME: float = 0.25  # s the scoop is held still after a flick before the F/T is read, and then until
     # the reading has settled (WEIGH_SETTLE_MASS), or METER_READ_MAX has passed
     METER_READ_MAX: float = 0.6  # s
-    METER_STOP_SHORT: float = 0.0047  # kg: the pour ends once the F/T says no more than this is left to go:
-    # inside the coach's +-5 g band (learning.bandit.GOAL_TOLERANCE_KG) by 0.3 g, about the F/T's median error on
-    # a delivered quantity. Another flick from a heap sends three balls or more now and then, so a pour already
-    # inside the band stops there: with 4 g (just under a ball) a 25 g pour five balls in (20.5 g, 4.5 g to go)
-    # flicked again, and all 6 overshoots of demo seed 202's coached 25 g evals (32.9 and 41.1 g) were that
-    # flick sending 12-21 g. At 15, 35 and 100 g no whole number of balls lies 4.0-4.7 g short of the goal, so
-    # there only a read at least 1 g heavy could stop a pour a ball earlier than before
+    METER_STOP_SHORT: float = GOAL_TOLERANCE_KG - METER_BAND_MARGIN  # kg (4.7 g): the pour ends once the F/T says
+    # no more than this is left to go: inside the coach's band by about the F/T's median error on a delivered
+    # quantity. Another flick from a heap sends three balls or more now and then, so a pour already inside the
+    # band stops there: with 4 g (just under a ball) a 25 g pour five balls in (20.5 g, 4.5 g to go) flicked
+    # again, and all 6 overshoots of demo seed 202's coached 25 g evals (32.9 and 41.1 g) were that flick
+    # sending 12-21 g. At 15, 35 and 100 g no whole number of balls lies 4.0-4.7 g short of the goal, so there
+    # only a read at least 1 g heavy could stop a pour a ball earlier than before
     METER_TIMEOUT: float = 16.0  # s of flicking at most: then the pour ends with what it delivered (12 s ran 4 of
     # 36 rolled pours of 100 g out of time once METER_ROLL_FLICK climbs back from 0.12 rad)
     CONTACT_FORCE: float = 8.0  # N, F_d of move-to-contact and move-with-contact

@@ -496,7 +496,7 @@ def test_a_metered_pour_ends_once_the_ft_says_it_is_inside_the_coachs_band(ft_de
     """A 25 g pour five balls in (20.5 g, 4.5 g to go) stops there rather than flick a heap once more (the flick
     that sent three balls or more past the band): it ends once the F/T says no more than METER_STOP_SHORT is left
     to go, inside the coach's +-5 g band; a read further off goes on flicking."""
-    from oneshot_lerobot.learning.bandit import GOAL_TOLERANCE_KG
+    from oneshot_lerobot.constants import GOAL_TOLERANCE_KG
     from oneshot_lerobot.skills.library import METER, RETURN, SkillGains
 
     gains = SkillGains()
